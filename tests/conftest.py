@@ -6,3 +6,26 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
+
+import numpy as np
+import pytest
+from scipy.spatial import Delaunay
+
+
+def _random_delaunay(n: int = 300, seed: int = 0, jitter: float = 0.25):
+    """A Delaunay mesh of jittered lattice points in [0, 1000] x [0, 800] metres (ccw)."""
+    from meshopt_jax.mesh import Mesh
+
+    rng = np.random.default_rng(seed)
+    k = int(np.ceil(np.sqrt(n)))
+    gx, gz = np.meshgrid(np.linspace(0, 1000, k), np.linspace(0, 800, k))
+    pts = np.c_[gx.ravel(), gz.ravel()]
+    pts = pts + rng.uniform(-jitter, jitter, pts.shape) * np.array([1000, 800]) / (k - 1)
+    tri = Delaunay(pts).simplices
+    return Mesh(pts, tri, orient=True)
+
+
+@pytest.fixture
+def random_mesh():
+    """Factory: ``random_mesh(n=300, seed=0)`` gives a random Delaunay Mesh."""
+    return _random_delaunay

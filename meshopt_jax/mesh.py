@@ -1,0 +1,223 @@
+"""Mesh: the one plain data type (points, triangles, fixed mask) everything reads and writes.
+
+Host code (NumPy) only, apart from the pytree registration that lets a Mesh pass through
+``jax.jit``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import numpy as np
+from jaxtyping import Bool, Float, Int
+
+__all__ = ["Mesh", "signed_areas_host", "hilbert_index"]
+
+
+def signed_areas_host(
+    points: Float[np.ndarray, "n 2"], triangles: Int[np.ndarray, "m 3"]
+) -> Float[np.ndarray, " m"]:
+    """Signed triangle areas on the host (eq. 5-2 without the absolute value).
+
+    Positive for counter-clockwise corners in the (x, z) frame.
+    """
+    p = points[triangles]
+    d1 = p[:, 1] - p[:, 0]
+    d2 = p[:, 2] - p[:, 0]
+    return 0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+
+
+def hilbert_index(points: Float[np.ndarray, "n 2"], order: int = 16) -> Int[np.ndarray, " n"]:
+    """Position of each point along a Hilbert curve over the points' bounding box (host).
+
+    Vectorised over points; loops over the ``order`` bit levels only.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    lo = pts.min(axis=0)
+    span = np.maximum(pts.max(axis=0) - lo, np.finfo(np.float64).tiny)
+    side = 1 << order
+    q = np.minimum(((pts - lo) / span * side).astype(np.int64), side - 1)
+    x, y = q[:, 0].copy(), q[:, 1].copy()
+    d = np.zeros(len(pts), dtype=np.int64)
+    s = side >> 1
+    while s > 0:
+        rx = (x & s) > 0
+        ry = (y & s) > 0
+        d += s * s * ((3 * rx) ^ ry)
+        # Rotate the quadrant so the curve stays continuous.
+        flip = ~ry
+        swap_and_mirror = flip & rx
+        x = np.where(swap_and_mirror, side - 1 - x, x)
+        y = np.where(swap_and_mirror, side - 1 - y, y)
+        x, y = np.where(flip, y, x), np.where(flip, x, y)
+        s >>= 1
+    return d
+
+
+@dataclasses.dataclass(frozen=True, init=False, eq=False)
+class Mesh:
+    """A 2D triangular mesh.
+
+    Attributes:
+        points: ``(n, 2)`` float64 vertex coordinates (x to the right, z = depth downward, metres).
+        triangles: ``(m, 3)`` int32 vertex indices, counter-clockwise in the (x, z) frame
+            (positive signed area, eq. 5-2).
+        fixed: ``(n,)`` bool mask of vertices the optimiser must not move, or ``None``.
+
+    Construction validates the arrays; ``orient=True`` flips clockwise triangles instead
+    of refusing them. Zero-area, repeated or out-of-range triangles are always refused.
+    """
+
+    points: Float[np.ndarray, "n 2"]
+    triangles: Int[np.ndarray, "m 3"]
+    fixed: Bool[np.ndarray, " n"] | None
+
+    def __init__(self, points, triangles, fixed=None, *, orient: bool = False):
+        pts = np.array(points, dtype=np.float64)
+        tri = np.array(triangles)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise ValueError(f"points must have shape (n, 2), got {pts.shape}")
+        if tri.ndim != 2 or tri.shape[1] != 3:
+            raise ValueError(f"triangles must have shape (m, 3), got {tri.shape}")
+        if tri.size and not np.issubdtype(tri.dtype, np.integer):
+            raise ValueError(f"triangles must hold integer indices, got dtype {tri.dtype}")
+        tri = tri.astype(np.int32)
+        bad = ~np.isfinite(pts).all(axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"{int(bad.sum())} vertices have NaN or inf coordinates; first is vertex {i} at {pts[i]}"
+            )
+        out = (tri < 0) | (tri >= len(pts))
+        if out.any():
+            t = int(np.flatnonzero(out.any(axis=1))[0])
+            raise ValueError(
+                f"triangle {t} {tri[t].tolist()} has a vertex index outside [0, {len(pts) - 1}]"
+            )
+        same = (tri[:, 0] == tri[:, 1]) | (tri[:, 1] == tri[:, 2]) | (tri[:, 0] == tri[:, 2])
+        if same.any():
+            t = int(np.flatnonzero(same)[0])
+            raise ValueError(f"triangle {t} {tri[t].tolist()} repeats a vertex")
+        if len(tri):
+            key = np.sort(tri, axis=1)
+            _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+            if (counts > 1).any():
+                k = int(np.flatnonzero(counts > 1)[0])
+                dup = np.flatnonzero((key == key[first[k]]).all(axis=1))
+                raise ValueError(
+                    f"triangles {dup.tolist()} repeat the vertices {tri[dup[0]].tolist()}"
+                )
+        area = signed_areas_host(pts, tri)
+        scale = np.ptp(pts, axis=0).max() if len(pts) else 1.0
+        zero = np.abs(area) <= 1e-14 * max(scale, 1e-300) ** 2
+        if zero.any():
+            t = int(np.flatnonzero(zero)[0])
+            raise ValueError(
+                f"{int(zero.sum())} triangles have zero area; first is triangle {t} {tri[t].tolist()}"
+            )
+        cw = area < 0
+        if cw.any():
+            if orient:
+                tri[cw] = tri[cw][:, [0, 2, 1]]
+            else:
+                t = int(np.flatnonzero(cw)[0])
+                raise ValueError(
+                    f"{int(cw.sum())} triangles are clockwise; first is triangle {t} "
+                    f"{tri[t].tolist()} (pass orient=True to flip them)"
+                )
+        if fixed is not None:
+            fixed = np.array(fixed, dtype=bool)
+            if fixed.shape != (len(pts),):
+                raise ValueError(f"fixed must have shape ({len(pts)},), got {fixed.shape}")
+            fixed.setflags(write=False)
+        pts.setflags(write=False)
+        tri.setflags(write=False)
+        object.__setattr__(self, "points", pts)
+        object.__setattr__(self, "triangles", tri)
+        object.__setattr__(self, "fixed", fixed)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_triangles(self) -> int:
+        return len(self.triangles)
+
+    def edges(self) -> Int[np.ndarray, "e 2"]:
+        """Unique undirected edges ``(i, j)`` with ``i < j`` (host)."""
+        e = np.sort(self.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        return np.unique(e, axis=0)
+
+    def boundary_edges(self) -> Int[np.ndarray, "b 2"]:
+        """Edges that belong to one triangle only (host)."""
+        e = np.sort(self.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        uniq, counts = np.unique(e, axis=0, return_counts=True)
+        return uniq[counts == 1]
+
+    def boundary_vertices(self) -> Bool[np.ndarray, " n"]:
+        """Mask of the vertices on the mesh boundary (host)."""
+        mask = np.zeros(self.n_points, dtype=bool)
+        mask[self.boundary_edges().ravel()] = True
+        return mask
+
+    def with_points(self, points, *, fixed: Any = "keep") -> Mesh:
+        """The same connectivity with new vertex positions (validated)."""
+        return Mesh(points, self.triangles, self.fixed if fixed == "keep" else fixed)
+
+    def reorder(self) -> tuple[Mesh, Int[np.ndarray, " n"], Int[np.ndarray, " m"]]:
+        """Sort vertices and triangles along a Hilbert curve for memory locality (host).
+
+        Returns ``(mesh, point_perm, triangle_perm)``: new vertex ``k`` is old vertex
+        ``point_perm[k]`` and new triangle ``k`` is old triangle ``triangle_perm[k]``.
+        Each triangle is rotated so that its smallest new index comes first, which keeps
+        the orientation.
+        """
+        point_perm = np.argsort(hilbert_index(self.points), kind="stable")
+        inverse = np.empty_like(point_perm)
+        inverse[point_perm] = np.arange(len(point_perm))
+        tri = inverse[self.triangles]
+        shift = np.argmin(tri, axis=1)
+        rows = np.arange(len(tri))[:, None]
+        tri = tri[rows, (shift[:, None] + np.arange(3)) % 3]
+        triangle_perm = np.lexsort((tri[:, 1], tri[:, 0]))
+        fixed = None if self.fixed is None else self.fixed[point_perm]
+        mesh = Mesh(self.points[point_perm], tri[triangle_perm], fixed)
+        return mesh, point_perm, triangle_perm
+
+    @classmethod
+    def from_meshio(cls, m, *, orient: bool = True) -> Mesh:
+        """A Mesh from a ``meshio.Mesh`` (its triangle cells; z taken from the 2nd column)."""
+        tris = [c.data for c in m.cells if c.type == "triangle"]
+        if not tris:
+            raise ValueError("the mesh has no triangle cells")
+        return cls(np.asarray(m.points)[:, :2], np.concatenate(tris), orient=orient)
+
+    @classmethod
+    def from_file(cls, path, *, orient: bool = True) -> Mesh:
+        """Read any meshio-readable file (Gmsh ``.msh``, Triangle, VTU, ...), re-oriented."""
+        import meshio
+
+        return cls.from_meshio(meshio.read(path), orient=orient)
+
+    def to_meshio(self):
+        import meshio
+
+        return meshio.Mesh(self.points, [("triangle", np.asarray(self.triangles))])
+
+
+def _flatten(mesh: Mesh):
+    return (mesh.points, mesh.triangles, mesh.fixed), None
+
+
+def _unflatten(_, children) -> Mesh:
+    # Skip validation: under a transformation the leaves are tracers or placeholders.
+    mesh = object.__new__(Mesh)
+    for name, value in zip(("points", "triangles", "fixed"), children):
+        object.__setattr__(mesh, name, value)
+    return mesh
+
+
+jax.tree_util.register_pytree_node(Mesh, _flatten, _unflatten)
