@@ -1,0 +1,258 @@
+"""The initial size-adapted triangulation of the padded box (the MESH2D step), on the host.
+
+Thesis 5-1 starts the optimisation from a MESH2D mesh of the extended domain whose
+element sizes already follow ``scl`` (eq. 5-1); chapter 6 reports that a plain Delaunay
+mesh without the size field made the optimisation much harder. This module builds that
+mesh with NumPy and SciPy only:
+
+1. interior points: a hexagonal lattice at the finest spacing, thinned to the target
+   density ``1 / h(x)^2`` by ordered dithering (a Bayer threshold matrix on the lattice
+   indices, shifted by the seed), which keeps the survivors locally regular instead of
+   random; points within half a spacing of the box are dropped;
+2. box-boundary points on the four sides at the local spacing (equal steps of
+   ``integral ds / h``), corners included;
+3. ``scipy.spatial.Delaunay``, then DistMesh spring smoothing (Persson & Strang 2004,
+   "A simple mesh generator in MATLAB", SIAM Review 46): repulsive bar forces towards
+   ``L0 = h(midpoint) * Fscale * sqrt(sum L^2 / sum h^2)``, side vertices sliding along
+   their side, corners fixed, re-triangulation only when a vertex has moved a set
+   fraction of its spacing since the last one;
+4. a final Delaunay, degenerate triangles removed, every triangle counter-clockwise.
+
+Here ``h = sqrt(3) * scl`` is the edge length of an equilateral triangle whose inscribed
+diameter is ``scl``.
+
+Everything here is host code (NumPy/SciPy), vectorised over points and edges.
+
+To start from an existing mesh instead (Gmsh, Triangle, ...), use
+``Mesh.from_file(path)`` or ``Mesh(points, triangles, fixed, orient=True)``: both validate
+and re-orient the triangles, and the rest of the pipeline accepts any ``Mesh``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from scipy.spatial import Delaunay, cKDTree
+
+__all__ = ["size_adapted_mesh"]
+
+SQRT3 = float(np.sqrt(3.0))
+
+ProgressFn = Callable[[str, int, int, dict], Any]
+
+
+def _reporter(progress: ProgressFn | logging.Logger | None) -> ProgressFn:
+    """Host: a uniform ``progress(stage, i, n, info)`` from a callback, a logger or None."""
+    if progress is None:
+        return lambda stage, i, n, info: None
+    if isinstance(progress, logging.Logger):
+        logger = progress
+
+        def log(stage, i, n, info):
+            items = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in info.items())
+            logger.info("initial mesh: %s %d/%d %s", stage, i, n, items)
+
+        return log
+    if not callable(progress):
+        raise TypeError(f"progress must be a callable, a logging.Logger or None, got {progress!r}")
+    return progress
+
+
+def _bayer(k: int) -> np.ndarray:
+    """Host: the 2^k x 2^k Bayer ordered-dither matrix, thresholds in (0, 1)."""
+    m = np.zeros((1, 1), dtype=np.int64)
+    for _ in range(k):
+        m = np.block([[4 * m, 4 * m + 2], [4 * m + 3, 4 * m + 1]])
+    return (m + 0.5) / m.size
+
+
+def _hex_lattice(box, h: float, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Host: points of a hexagonal lattice of spacing h covering box, with integer indices (i, j)."""
+    xmin, xmax, zmin, zmax = box
+    dz = h * SQRT3 / 2
+    nj = int(np.ceil((zmax - zmin) / dz)) + 2
+    ni = int(np.ceil((xmax - xmin) / h)) + 2
+    j = np.arange(-1, nj)
+    i = np.arange(-1, ni)
+    I, J = np.meshgrid(i, j)
+    x = xmin + (I + 0.5 * (J % 2) + shift[0]) * h
+    z = zmin + (J + shift[1]) * dz
+    keep = (x > xmin) & (x < xmax) & (z > zmin) & (z < zmax)
+    return np.column_stack([x[keep], z[keep]]), I[keep], J[keep]
+
+
+def _side_points(a: np.ndarray, b: np.ndarray, hfun, nsamp: int = 4097) -> np.ndarray:
+    """Host: points from a to b (both included) spaced by the local h, in equal steps of integral ds/h."""
+    t = np.linspace(0.0, 1.0, nsamp)
+    pts = a[None, :] + t[:, None] * (b - a)[None, :]
+    length = float(np.linalg.norm(b - a))
+    w = 1.0 / hfun(pts)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t) * length)])
+    nseg = max(1, int(round(cum[-1])))
+    ts = np.interp(np.linspace(0.0, cum[-1], nseg + 1), cum, t)
+    ts[0], ts[-1] = 0.0, 1.0
+    return a[None, :] + ts[:, None] * (b - a)[None, :]
+
+
+def _boundary_points(box, hfun) -> np.ndarray:
+    """Host: box-boundary points on the four sides, corners once each, counter-clockwise."""
+    xmin, xmax, zmin, zmax = box
+    c = np.array([[xmin, zmin], [xmax, zmin], [xmax, zmax], [xmin, zmax]], dtype=np.float64)
+    sides = [_side_points(c[k], c[(k + 1) % 4], hfun)[:-1] for k in range(4)]
+    return np.concatenate(sides)
+
+
+def _morton_order(p: np.ndarray, box, bits: int = 20) -> np.ndarray:
+    """Host: the permutation sorting points along a Z-order (Morton) curve, for locality."""
+    lo = np.array([box[0], box[2]])
+    span = max(box[1] - box[0], box[3] - box[2])
+    s = np.clip((p - lo) / span * (2**bits - 1), 0, 2**bits - 1).astype(np.uint64)
+
+    def spread(v):
+        v = (v | (v << np.uint64(16))) & np.uint64(0x0000FFFF0000FFFF)
+        v = (v | (v << np.uint64(8))) & np.uint64(0x00FF00FF00FF00FF)
+        v = (v | (v << np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+        v = (v | (v << np.uint64(2))) & np.uint64(0x3333333333333333)
+        v = (v | (v << np.uint64(1))) & np.uint64(0x5555555555555555)
+        return v
+
+    return np.argsort(spread(s[:, 0]) | (spread(s[:, 1]) << np.uint64(1)), kind="stable")
+
+
+def _edges(tri: np.ndarray) -> np.ndarray:
+    """Host: the unique undirected edges (bars) of a triangulation, (e, 2) with e0 < e1."""
+    e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    e.sort(axis=1)
+    return np.unique(e, axis=0)
+
+
+def _unique_edges(tri: np.ndarray, n: int) -> np.ndarray:
+    """Host: unique edges via a sorted integer key (faster than np.unique(axis=0))."""
+    e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]).astype(np.int64)
+    e.sort(axis=1)
+    key = np.unique(e[:, 0] * n + e[:, 1])
+    return np.column_stack([key // n, key % n])
+
+
+def _triangulate(p: np.ndarray) -> np.ndarray:
+    """Host: scipy Delaunay, counter-clockwise, without (near) zero-area triangles."""
+    tri = Delaunay(p).simplices.astype(np.int64)
+    return _orient_clean(p, tri)
+
+
+def _signed_area(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
+
+
+def _orient_clean(p: np.ndarray, tri: np.ndarray, rtol: float = 1e-10) -> np.ndarray:
+    """Host: flip clockwise triangles, drop triangles with area below rtol * (longest edge)^2."""
+    s = _signed_area(p, tri)
+    flip = s < 0
+    tri = tri.copy()
+    tri[flip] = tri[flip][:, [0, 2, 1]]
+    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    lmax2 = np.maximum.reduce([((b - a) ** 2).sum(1), ((c - b) ** 2).sum(1), ((a - c) ** 2).sum(1)])
+    return tri[np.abs(s) > rtol * lmax2]
+
+
+def size_adapted_mesh(
+    size_fn: Callable[[np.ndarray], np.ndarray],
+    box: tuple[float, float, float, float],
+    *,
+    seed: int = 0,
+    iterations: int = 40,
+    knn: int = 6,
+    ttol: float = 0.25,
+    progress: ProgressFn | logging.Logger | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Host: a size-adapted triangulation of the box ``(xmin, xmax, zmin, zmax)``.
+
+    ``size_fn(points (n, 2)) -> (n,)`` gives the target inscribed-circle diameter scl at
+    each point (metres). Returns ``points (n, 2) float64`` and counter-clockwise
+    ``triangles (m, 3) int32``; the box-boundary vertices lie exactly on the box sides.
+    The result depends only on the inputs and ``seed``.
+    """
+    report = _reporter(progress)
+    box = tuple(float(v) for v in box)
+    xmin, xmax, zmin, zmax = box
+    if not (xmax > xmin and zmax > zmin):
+        raise ValueError(f"box must be (xmin, xmax, zmin, zmax) with xmax > xmin and zmax > zmin, got {box}")
+    t0 = time.perf_counter()
+
+    def hfun(pts):
+        h = SQRT3 * np.asarray(size_fn(pts), dtype=np.float64)
+        return h
+
+    # the finest spacing: a grid sample, then refined on the lattice itself
+    g = np.stack(np.meshgrid(np.linspace(xmin, xmax, 257), np.linspace(zmin, zmax, 257)), -1).reshape(-1, 2)
+    hg = hfun(g)
+    if not np.all(np.isfinite(hg)) or np.any(hg <= 0):
+        raise ValueError("size_fn must return finite positive sizes over the box")
+    rng = np.random.default_rng(seed)
+    shift = rng.random(2)
+    hl = float(hg.min())
+    for _ in range(4):
+        lat, I, J = _hex_lattice(box, hl, shift)
+        hp = hfun(lat)
+        if hp.min() >= hl * 0.999:
+            break
+        hl = float(hp.min())
+    k = 4
+    bay = _bayer(k)
+    off = rng.integers(0, 2**k, size=2)
+    thr = bay[(I + off[0]) % 2**k, (J + off[1]) % 2**k]
+    keep = thr < (hl / hp) ** 2
+    pin, hin = lat[keep], hp[keep]
+    # keep interior points off the box by about half a lattice row
+    dist = np.minimum.reduce([pin[:, 0] - xmin, xmax - pin[:, 0], pin[:, 1] - zmin, zmax - pin[:, 1]])
+    ok = dist > 0.45 * hin
+    pin = pin[ok]
+    pb = _boundary_points(box, hfun)
+    p = np.concatenate([pb, pin])
+    n = len(p)
+    report("points", 0, iterations, {"points": n, "boundary": len(pb), "seconds": time.perf_counter() - t0})
+
+    # DistMesh (Persson & Strang 2004), bars = the k nearest neighbours of each point
+    p = p[_morton_order(p, box)]
+    fscale, deltat = 1.2, 0.2
+    span = np.array([xmax - xmin, zmax - zmin])
+    lo = np.array([xmin, zmin])
+    tol = 1e-9 * span.max()
+    plast = np.full_like(p, np.inf)
+    hp = hfun(p)
+    nrebuild = 0
+    for it in range(iterations):
+        onx = (np.abs(p[:, 0] - xmin) < tol) | (np.abs(p[:, 0] - xmax) < tol)
+        onz = (np.abs(p[:, 1] - zmin) < tol) | (np.abs(p[:, 1] - zmax) < tol)
+        if np.max(np.linalg.norm(p - plast, axis=1) / hp) > ttol:
+            _, nb = cKDTree(p, balanced_tree=False, compact_nodes=False).query(p, k=knn + 1, workers=-1)
+            nb = nb[:, 1:]
+            plast = p.copy()
+            nrebuild += 1
+        hp = hfun(p)
+        bv = p[:, None, :] - p[nb]
+        L = np.sqrt((bv**2).sum(-1))
+        hb = 0.5 * (hp[:, None] + hp[nb])
+        L0 = hb * fscale * np.sqrt((L**2).sum() / (hb**2).sum())
+        F = np.maximum(L0 - L, 0.0) / L
+        Ft = (F[:, :, None] * bv).sum(1)
+        Ft[onx, 0] = 0.0
+        Ft[onz, 1] = 0.0
+        p = p + deltat * Ft
+        p = np.clip(p, lo, lo + span)
+        if progress is not None:
+            report("smooth", it + 1, iterations, {"move": float(np.max(np.linalg.norm(deltat * Ft, axis=1) / hp)), "rebuilds": nrebuild, "seconds": time.perf_counter() - t0})
+    tri = _triangulate(p)
+    used = np.zeros(n, bool)
+    used[tri.ravel()] = True
+    if not used.all():
+        remap = np.cumsum(used) - 1
+        p = p[used]
+        tri = remap[tri]
+    report("done", iterations, iterations, {"points": len(p), "triangles": len(tri), "seconds": time.perf_counter() - t0})
+    return p, tri.astype(np.int32)
