@@ -417,17 +417,10 @@ def size_field(
 
 
 def _points_in_polygon(points: Float[np.ndarray, "n 2"], polygon: Float[np.ndarray, "k 2"]) -> Bool[np.ndarray, " n"]:
-    """Even-odd rule, vectorised over points, looping over the k edges. Host NumPy."""
-    x, z = points[:, 0], points[:, 1]
-    inside = np.zeros(len(points), dtype=bool)
-    a = polygon
-    b = np.roll(polygon, -1, axis=0)
-    for (xa, za), (xb, zb) in zip(a, b):
-        crosses = (za > z) != (zb > z)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xc = xa + (z - za) * (xb - xa) / (zb - za)
-        inside ^= crosses & (x < xc)
-    return inside
+    """Whether points lie inside the closed polygon (even-odd rule, matplotlib's C code). Host."""
+    from matplotlib.path import Path  # a dependency already; imported here to keep import light
+
+    return Path(np.vstack([polygon, polygon[:1]]), closed=True).contains_points(points)
 
 
 def expected_triangles(field: SizeField, polygon: Float[np.ndarray, "k 2"] | None = None) -> float:
