@@ -192,7 +192,8 @@ class VelocityModel:
         """Read .npy, .npz (keys vp, optional spacing and origin) or SEG-Y (.segy/.sgy).
 
         A .npy array is taken as vp[iz, ix] (`transpose=True` for vp[ix, iz]); `spacing`
-        is required for .npy and SEG-Y and overrides the one stored in a .npz. A SEG-Y
+        is required for .npy and SEG-Y and overrides the one stored in a .npz (as a non-default
+        `origin` does). A SEG-Y
         file holds one trace per x position, samples along depth; segyio (the optional
         extra `segy`) is imported only here.
         """
