@@ -31,17 +31,17 @@ def size_energy(
 ) -> Float[Array, ""]:
     """f1 = sqrt(mean_t (di_t / scl_t - 1)^2) (eq. 5-5); +inf if any triangle has s <= 0.
 
-    ``scl`` is the target inscribed diameter per triangle (eq. 5-1, at the centroid).
+    ``scl`` is the target inscribed diameter per triangle (eq. 5-1, at the centroid). If
+    ``scl`` is itself a function of the points (sampled at the centroids), autodiff carries
+    its gradient too.
     """
-    c = geometry.corners(points, triangles)
-    di = geometry.inscribed_diameter(c)
-    return _guard(di > 0, rms(di / scl - 1.0))
+    di, q = geometry.inscribed_diameter_and_ratio(points, triangles)
+    return _guard(q > 0, rms(di / scl - 1.0))
 
 
 def shape_energy(points: Float[Array, "n 2"], triangles: Int[Array, "m 3"]) -> Float[Array, ""]:
     """f2 = sqrt(mean_t (1 - 2 di_t / do_t)^2) (eq. 5-8); +inf if any triangle has s <= 0."""
-    c = geometry.corners(points, triangles)
-    q = geometry.radius_ratio(c)
+    _, q = geometry.inscribed_diameter_and_ratio(points, triangles)
     return _guard(q > 0, rms(1.0 - q))
 
 
@@ -52,13 +52,6 @@ def size_shape_energy(
     w1: float | Float[Array, ""] = 1.0,
     w2: float | Float[Array, ""] = 1.0,
 ) -> Float[Array, ""]:
-    """w1 f1 + w2 f2 (eq. 5-18a without f3), sharing one gather of the corners."""
-    c = geometry.corners(points, triangles)
-    s = geometry.signed_area(c)
-    h = geometry.edge_lengths(c)
-    valid = s > 0
-    s_pos = jnp.where(valid, s, 1.0)
-    perimeter = jnp.where(valid, jnp.sum(h, axis=1), 1.0)
-    di = 4.0 * s_pos / perimeter
-    q = 16.0 * s_pos * s_pos / (perimeter * jnp.where(valid, jnp.prod(h, axis=1), 1.0))
-    return _guard(valid, w1 * rms(di / scl - 1.0) + w2 * rms(1.0 - q))
+    """w1 f1 + w2 f2 (eq. 5-18a without f3), from one pass over the triangles."""
+    di, q = geometry.inscribed_diameter_and_ratio(points, triangles)
+    return _guard(q > 0, w1 * rms(di / scl - 1.0) + w2 * rms(1.0 - q))

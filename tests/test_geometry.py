@@ -63,3 +63,24 @@ def test_random_triangles_satisfy_classical_identities(xs):
     p = (a + b + cc) / 2
     np.testing.assert_allclose(abs(s), np.sqrt(max(p * (p - a) * (p - b) * (p - cc), 0)), rtol=1e-6)
     np.testing.assert_allclose(float(geometry.angles(c)[0].sum()), np.pi, rtol=1e-10)
+
+
+def test_fused_kernel_matches_plain_autodiff(random_mesh):
+    import jax
+
+    mesh = random_mesh(300, seed=7)
+    p, t = jnp.asarray(mesh.points), jnp.asarray(mesh.triangles)
+    rng = np.random.default_rng(1)
+    a, b = jnp.asarray(rng.normal(size=mesh.n_triangles)), jnp.asarray(rng.normal(size=mesh.n_triangles))
+
+    def fused(p):
+        di, q = geometry.inscribed_diameter_and_ratio(p, t)
+        return jnp.sum(a * di + b * q)
+
+    def plain(p):
+        c = geometry.corners(p, t)
+        return jnp.sum(a * geometry.inscribed_diameter(c) + b * geometry.radius_ratio(c))
+
+    np.testing.assert_allclose(fused(p), plain(p), rtol=1e-13)
+    g1, g2 = jax.grad(fused)(p), jax.grad(plain)(p)
+    assert np.abs(g1 - g2).max() / np.abs(g2).max() < 1e-12
