@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
-__all__ = ["size_adapted_mesh"]
+__all__ = ["initial_mesh", "size_adapted_mesh"]
 
 SQRT3 = float(np.sqrt(3.0))
 
@@ -123,25 +123,36 @@ def _morton_order(p: np.ndarray, box, bits: int = 20) -> np.ndarray:
     return np.argsort(spread(s[:, 0]) | (spread(s[:, 1]) << np.uint64(1)), kind="stable")
 
 
-def _edges(tri: np.ndarray) -> np.ndarray:
-    """Host: the unique undirected edges (bars) of a triangulation, (e, 2) with e0 < e1."""
-    e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
-    e.sort(axis=1)
-    return np.unique(e, axis=0)
+def _distmesh_step(p, hp, src, dst, box, tol, fscale: float = 1.2, deltat: float = 0.2):
+    """Host: one DistMesh step on directed bars src -> dst (force applied to src).
+
+    Repulsive bar forces max(L0 - L, 0) with L0 = h * fscale * sqrt(sum L^2 / sum h^2)
+    (Persson & Strang 2004); vertices on a box side slide along it, corners stay.
+    Returns the new points and the largest move relative to the local spacing.
+    """
+    xmin, xmax, zmin, zmax = box
+    n = len(p)
+    bv = p[src] - p[dst]
+    L = np.sqrt((bv**2).sum(1))
+    hb = 0.5 * (hp[src] + hp[dst])
+    L0 = hb * (fscale * np.sqrt((L**2).sum() / (hb**2).sum()))
+    F = deltat * np.maximum(L0 - L, 0.0) / L
+    d = np.column_stack([np.bincount(src, F * bv[:, 0], n), np.bincount(src, F * bv[:, 1], n)])
+    d[(np.abs(p[:, 0] - xmin) < tol) | (np.abs(p[:, 0] - xmax) < tol), 0] = 0.0
+    d[(np.abs(p[:, 1] - zmin) < tol) | (np.abs(p[:, 1] - zmax) < tol), 1] = 0.0
+    new = np.clip(p + d, [xmin, zmin], [xmax, zmax])
+    return new, float(np.max(np.sqrt((d**2).sum(1)) / hp))
 
 
-def _unique_edges(tri: np.ndarray, n: int) -> np.ndarray:
-    """Host: unique edges via a sorted integer key (faster than np.unique(axis=0))."""
-    e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]).astype(np.int64)
-    e.sort(axis=1)
-    key = np.unique(e[:, 0] * n + e[:, 1])
-    return np.column_stack([key // n, key % n])
-
-
-def _triangulate(p: np.ndarray) -> np.ndarray:
-    """Host: scipy Delaunay, counter-clockwise, without (near) zero-area triangles."""
-    tri = Delaunay(p).simplices.astype(np.int64)
-    return _orient_clean(p, tri)
+def _triangulate(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Host: scipy Delaunay -> (counter-clockwise triangles without (near) zero-area ones, unique edges)."""
+    d = Delaunay(p)
+    simp = d.simplices.astype(np.int64)
+    # each edge once: the half-edge opposite vertex v of triangle k, kept where the
+    # neighbour across it has a smaller index (or is the outside, -1)
+    k, v = np.nonzero(d.neighbors < np.arange(len(simp))[:, None])
+    bars = np.column_stack([simp[k, (v + 1) % 3], simp[k, (v + 2) % 3]])
+    return _orient_clean(p, simp), bars
 
 
 def _signed_area(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
@@ -165,7 +176,8 @@ def size_adapted_mesh(
     box: tuple[float, float, float, float],
     *,
     seed: int = 0,
-    iterations: int = 40,
+    iterations: int = 50,
+    polish: int = 15,
     knn: int = 6,
     ttol: float = 0.25,
     progress: ProgressFn | logging.Logger | None = None,
@@ -176,6 +188,12 @@ def size_adapted_mesh(
     each point (metres). Returns ``points (n, 2) float64`` and counter-clockwise
     ``triangles (m, 3) int32``; the box-boundary vertices lie exactly on the box sides.
     The result depends only on the inputs and ``seed``.
+
+    ``iterations`` DistMesh steps run on k-nearest-neighbour bars (``knn`` neighbours,
+    re-queried when a vertex has moved ``ttol`` of its spacing), then ``polish`` steps on
+    the Delaunay edges (re-triangulated on the same rule); a final Delaunay gives the
+    triangles. ``progress(stage, i, n, info)`` (or a ``logging.Logger``, at INFO) hears
+    of the stages "points", "smooth" (each step) and "done"; None is quiet.
     """
     report = _reporter(progress)
     box = tuple(float(v) for v in box)
@@ -217,42 +235,143 @@ def size_adapted_mesh(
     n = len(p)
     report("points", 0, iterations, {"points": n, "boundary": len(pb), "seconds": time.perf_counter() - t0})
 
-    # DistMesh (Persson & Strang 2004), bars = the k nearest neighbours of each point
+    # DistMesh (Persson & Strang 2004): first on k-nearest-neighbour bars (a KD-tree query
+    # is much cheaper than a Delaunay), then on the Delaunay edges, re-triangulating only
+    # when a vertex has moved more than ttol of its spacing since the last triangulation
     p = p[_morton_order(p, box)]
-    fscale, deltat = 1.2, 0.2
     span = np.array([xmax - xmin, zmax - zmin])
     lo = np.array([xmin, zmin])
     tol = 1e-9 * span.max()
     plast = np.full_like(p, np.inf)
     hp = hfun(p)
     nrebuild = 0
-    for it in range(iterations):
-        onx = (np.abs(p[:, 0] - xmin) < tol) | (np.abs(p[:, 0] - xmax) < tol)
-        onz = (np.abs(p[:, 1] - zmin) < tol) | (np.abs(p[:, 1] - zmax) < tol)
+    tri = None
+    total = iterations + polish
+    for it in range(total):
+        delaunay_phase = it >= iterations
+        if delaunay_phase and it == iterations:
+            plast = np.full_like(p, np.inf)
         if np.max(np.linalg.norm(p - plast, axis=1) / hp) > ttol:
-            _, nb = cKDTree(p, balanced_tree=False, compact_nodes=False).query(p, k=knn + 1, workers=-1)
-            nb = nb[:, 1:]
+            if delaunay_phase:
+                tri, bars = _triangulate(p)
+                src, dst = np.concatenate([bars[:, 0], bars[:, 1]]), np.concatenate([bars[:, 1], bars[:, 0]])
+            else:
+                _, nb = cKDTree(p, balanced_tree=False, compact_nodes=False).query(p, k=knn + 1, workers=-1)
+                src, dst = np.repeat(np.arange(n), knn), nb[:, 1:].ravel()
             plast = p.copy()
             nrebuild += 1
         hp = hfun(p)
-        bv = p[:, None, :] - p[nb]
-        L = np.sqrt((bv**2).sum(-1))
-        hb = 0.5 * (hp[:, None] + hp[nb])
-        L0 = hb * fscale * np.sqrt((L**2).sum() / (hb**2).sum())
-        F = np.maximum(L0 - L, 0.0) / L
-        Ft = (F[:, :, None] * bv).sum(1)
-        Ft[onx, 0] = 0.0
-        Ft[onz, 1] = 0.0
-        p = p + deltat * Ft
-        p = np.clip(p, lo, lo + span)
+        p, move = _distmesh_step(p, hp, src, dst, box, tol)
         if progress is not None:
-            report("smooth", it + 1, iterations, {"move": float(np.max(np.linalg.norm(deltat * Ft, axis=1) / hp)), "rebuilds": nrebuild, "seconds": time.perf_counter() - t0})
-    tri = _triangulate(p)
+            report("smooth", it + 1, total, {"move": move, "rebuilds": nrebuild, "seconds": time.perf_counter() - t0})
+    if tri is None or np.any(p != plast):
+        tri, _ = _triangulate(p)
     used = np.zeros(n, bool)
     used[tri.ravel()] = True
     if not used.all():
         remap = np.cumsum(used) - 1
         p = p[used]
         tri = remap[tri]
-    report("done", iterations, iterations, {"points": len(p), "triangles": len(tri), "seconds": time.perf_counter() - t0})
+    report("done", total, total, {"points": len(p), "triangles": len(tri), "seconds": time.perf_counter() - t0})
     return p, tri.astype(np.int32)
+
+
+def _domain_curve(curves):
+    """Host: the curves as a tuple and the first closed one (the domain)."""
+    from .curves import Curve
+
+    if isinstance(curves, Curve):
+        curves = (curves,)
+    curves = tuple(curves)
+    for c in curves:
+        if not isinstance(c, Curve):
+            raise ValueError(f"curves must be Curve objects, got {type(c).__name__}")
+    closed = [c for c in curves if c.closed]
+    if not closed:
+        raise ValueError(
+            f"no closed domain curve among the {len(curves)} curves given; the first closed curve "
+            "(Curve(points, closed=True)) bounds the domain the initial mesh must cover"
+        )
+    return curves, closed[0]
+
+
+def initial_mesh(
+    model,
+    curves,
+    *,
+    scaleref: float | None = None,
+    size=None,
+    padding: float | None = None,
+    seed: int = 0,
+    iterations: int = 50,
+    polish: int = 15,
+    progress: ProgressFn | logging.Logger | None = None,
+    limit: float = 2e6,
+    allow_large: bool = False,
+):
+    """Host: the initial size-adapted mesh of the padded box around the domain (thesis 5-1).
+
+    Args:
+        model: the `VelocityModel`; every curve must lie inside it.
+        curves: a `Curve` or a sequence of them; the first closed one is the domain.
+        scaleref: scl = scaleref * vp / 1500 (eq. 5-1), metres; or
+        size: a ready `SizeField` (scl, the target inscribed diameter) instead.
+        padding: metres added on every side of the domain's bounding box; default
+            2 * the largest scl over that bounding box, so the domain stays inside the mesh
+            while the optimiser moves vertices. Outside the size field's grid scl is the
+            nearest value (the thesis's extension).
+        seed: the result is a deterministic function of the inputs and the seed.
+        iterations, polish: DistMesh steps, see `size_adapted_mesh`.
+        progress: None (quiet), a callback ``progress(stage, i, n, info)`` or a logger.
+        limit, allow_large: refuse more than about `limit` expected triangles
+            (`check_triangle_count`) unless `allow_large`.
+
+    Returns:
+        a `Mesh` with counter-clockwise triangles, sorted along a Hilbert curve, and
+        ``fixed`` marking the vertices on the box sides (stage 1 keeps them still).
+
+    To use a mesh made elsewhere (Gmsh, Triangle, ...) instead, build it with
+    ``Mesh.from_file(path)`` or ``Mesh(points, triangles, fixed, orient=True)``.
+    """
+    from .mesh import Mesh
+    from .sizing import SizeField, VelocityModel, check_triangle_count, expected_triangles, size_field
+
+    if not isinstance(model, VelocityModel):
+        raise ValueError(f"model must be a VelocityModel, got {type(model).__name__}")
+    if (scaleref is None) == (size is None):
+        raise ValueError("give exactly one of scaleref=... (eq. 5-1) or size=SizeField(...)")
+    if scaleref is not None and not (np.isfinite(scaleref) and scaleref > 0):
+        raise ValueError(f"scaleref must be a positive number of metres, got {scaleref!r}")
+    if size is not None and not isinstance(size, SizeField):
+        raise ValueError(f"size must be a SizeField, got {type(size).__name__}")
+    if padding is not None and not (np.isfinite(padding) and padding >= 0):
+        raise ValueError(f"padding must be a non-negative number of metres, got {padding!r}")
+    if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    curves, domain = _domain_curve(curves)
+    for c in curves:
+        c.check_inside(model)
+    field = size if size is not None else size_field(model, scaleref=scaleref)
+
+    lo = domain.points.min(axis=0)
+    hi = domain.points.max(axis=0)
+    if padding is None:
+        g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 201), np.linspace(lo[1], hi[1], 201)), -1).reshape(-1, 2)
+        padding = 2.0 * float(field.sample(g).max())
+    box = (float(lo[0] - padding), float(hi[0] + padding), float(lo[1] - padding), float(hi[1] + padding))
+    corners = np.array([[box[0], box[2]], [box[1], box[2]], [box[1], box[3]], [box[0], box[3]]])
+    expected = expected_triangles(field, corners)
+    check_triangle_count(expected, limit=limit, allow_large=allow_large)
+
+    points, triangles = size_adapted_mesh(
+        field.sample, box, seed=int(seed), iterations=iterations, polish=polish, progress=progress
+    )
+    tol = 1e-9 * max(box[1] - box[0], box[3] - box[2])
+    fixed = (
+        (np.abs(points[:, 0] - box[0]) < tol)
+        | (np.abs(points[:, 0] - box[1]) < tol)
+        | (np.abs(points[:, 1] - box[2]) < tol)
+        | (np.abs(points[:, 1] - box[3]) < tol)
+    )
+    mesh, _, _ = Mesh(points, triangles, fixed).reorder()
+    return mesh
