@@ -1,0 +1,176 @@
+"""Tests for the initial size-adapted mesh (meshopt_jax/initial.py)."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from meshopt_jax import examples
+from meshopt_jax.curves import Curve
+from meshopt_jax.initial import initial_mesh, size_adapted_mesh
+from meshopt_jax.mesh import Mesh
+from meshopt_jax.sizing import VelocityModel, expected_triangles, size_field
+
+
+def host_quality(points, triangles, scl_fn):
+    """q = 2 di / do and di / scl (scl at the centroid), NumPy, per triangle."""
+    a, b, c = (points[triangles[:, k]] for k in range(3))
+    s = 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
+    l1, l2, l3 = (np.linalg.norm(u - v, axis=1) for u, v in ((b, a), (c, b), (a, c)))
+    di = 4 * s / (l1 + l2 + l3)
+    do = l1 * l2 * l3 / (2 * s)
+    return s, 2 * di / do, di / scl_fn((a + b + c) / 3)
+
+
+def box_polygon(box):
+    return np.array([[box[0], box[2]], [box[1], box[2]], [box[1], box[3]], [box[0], box[3]]])
+
+
+@pytest.fixture(scope="module", params=examples.names())
+def built(request):
+    ex = examples.load(request.param)
+    mesh = initial_mesh(ex.model, ex.curves, scaleref=ex.scaleref, padding=ex.padding)
+    return ex, mesh
+
+
+def test_quality_bars_on_builtin_models(built):
+    ex, mesh = built
+    field = size_field(ex.model, scaleref=ex.scaleref)
+    area, q, ratio = host_quality(mesh.points, mesh.triangles, field.sample)
+    assert area.min() > 0, "inverted or zero-area triangles"
+    assert q.min() >= 0.5
+    assert q.mean() >= 0.95
+    assert 0.9 <= np.median(ratio) <= 1.1
+    assert np.mean((ratio >= 0.75) & (ratio <= 1.25)) >= 0.9
+    expected = expected_triangles(field, box_polygon(ex.box))
+    assert abs(len(mesh.triangles) / expected - 1) <= 0.15
+
+
+def test_covers_padded_box_and_fixes_its_sides(built):
+    ex, mesh = built
+    xmin, xmax, zmin, zmax = ex.box
+    p = mesh.points
+    np.testing.assert_allclose([p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max()], ex.box, atol=1e-9)
+    area = np.abs(Mesh(p, mesh.triangles).points[mesh.triangles]).shape  # Mesh() re-validates
+    assert area == (len(mesh.triangles), 3, 2)
+    s, _, _ = host_quality(p, mesh.triangles, lambda x: np.ones(len(x)))
+    np.testing.assert_allclose(s.sum(), (xmax - xmin) * (zmax - zmin), rtol=1e-9)
+    assert mesh.fixed is not None
+    np.testing.assert_array_equal(mesh.fixed, mesh.boundary_vertices())
+    on_side = np.isclose(p[:, 0], xmin) | np.isclose(p[:, 0], xmax) | np.isclose(p[:, 1], zmin) | np.isclose(p[:, 1], zmax)
+    np.testing.assert_array_equal(mesh.fixed, on_side)
+    for corner in box_polygon(ex.box):
+        assert np.any(np.all(p == corner, axis=1)), f"corner {corner} missing"
+
+
+def test_deterministic_for_a_seed():
+    ex = examples.load("model1")
+    a = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref, seed=3)
+    b = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref, seed=3)
+    c = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref, seed=4)
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.triangles, b.triangles)
+    assert a.points.shape != c.points.shape or not np.array_equal(a.points, c.points)
+
+
+def test_meshio_round_trip(tmp_path):
+    ex = examples.load("model1")
+    mesh = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref)
+    path = tmp_path / "initial.vtu"
+    mesh.to_meshio().write(path)
+    back = Mesh.from_file(path)
+    np.testing.assert_allclose(back.points, mesh.points)
+    np.testing.assert_array_equal(back.triangles, mesh.triangles)
+    # a clockwise copy comes back counter-clockwise through orient=True
+    flipped = Mesh(mesh.points, mesh.triangles[:, ::-1], orient=True)
+    area, _, _ = host_quality(flipped.points, flipped.triangles, lambda x: np.ones(len(x)))
+    assert area.min() > 0
+
+
+def test_core_on_a_synthetic_contrast():
+    # 1500 m/s above a sine curve, 2000-3500 m/s below: a size jump of 4/3 at the curve
+    def scl(p):
+        zs = 1500 + 300 * np.sin(2 * np.pi * p[:, 0] / 4000)
+        vp = np.where(p[:, 1] > zs, 2000 + 1500 * np.clip((p[:, 1] - zs) / (4000 - zs), 0, 1), 1500.0)
+        return 42.0 * vp / 1500
+
+    box = (0.0, 10000.0, 0.0, 4000.0)
+    events = []
+    p, t = size_adapted_mesh(scl, box, seed=1, progress=lambda *a: events.append(a))
+    assert p.dtype == np.float64 and t.dtype == np.int32
+    area, q, ratio = host_quality(p, t, scl)
+    assert area.min() > 0 and q.min() >= 0.5 and q.mean() >= 0.95
+    assert 0.9 <= np.median(ratio) <= 1.1
+    assert {e[0] for e in events} == {"points", "smooth", "done"}
+    assert len(np.unique(t)) == len(p)  # every vertex used
+
+
+def test_logger_progress(caplog):
+    ex = examples.load("model1")
+    log = logging.getLogger("meshopt_jax.test_initial")
+    with caplog.at_level(logging.INFO, logger=log.name):
+        initial_mesh(ex.model, ex.curves, scaleref=3 * ex.scaleref, progress=log)
+    assert any("initial mesh: done" in r.getMessage() for r in caplog.records)
+
+
+def test_quiet_by_default(caplog, capsys):
+    ex = examples.load("model1")
+    with caplog.at_level(logging.DEBUG):
+        initial_mesh(ex.model, ex.curves, scaleref=3 * ex.scaleref)
+    assert not caplog.records
+    assert capsys.readouterr().out == ""
+
+
+def _model():
+    return VelocityModel(np.full((11, 21), 2000.0), (100.0, 100.0))
+
+
+def _square(lo=200.0, hi=800.0):
+    return Curve(np.array([[lo, lo], [hi, lo], [hi, hi], [lo, hi]]), closed=True, name="domain")
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(scaleref=0.0), "scaleref must be a positive"),
+        (dict(scaleref=-5.0), "scaleref must be a positive"),
+        (dict(scaleref=float("nan")), "scaleref must be a positive"),
+        (dict(scaleref=50.0, padding=-1.0), "padding must be a non-negative"),
+        (dict(), "exactly one of scaleref"),
+        (dict(scaleref=0.2), "triangles, more than the limit"),
+        (dict(scaleref=50.0, size=1.0), "exactly one of scaleref"),
+    ],
+)
+def test_bad_inputs(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        initial_mesh(_model(), [_square()], **kwargs)
+
+
+def test_curve_outside_model():
+    outside = Curve(np.array([[100.0, 100.0], [2500.0, 100.0], [2500.0, 800.0]]), closed=True, name="domain")
+    with pytest.raises(ValueError, match="outside the velocity model"):
+        initial_mesh(_model(), [outside], scaleref=50.0)
+    horizon = Curve(np.array([[100.0, 500.0], [1900.0, 1500.0]]), name="horizon")
+    with pytest.raises(ValueError, match="'horizon'.*outside the velocity model"):
+        initial_mesh(_model(), [_square(), horizon], scaleref=50.0)
+
+
+def test_no_closed_domain_curve():
+    horizon = Curve(np.array([[100.0, 500.0], [1900.0, 500.0]]), name="horizon")
+    with pytest.raises(ValueError, match="no closed domain curve"):
+        initial_mesh(_model(), [horizon], scaleref=50.0)
+
+
+def test_size_field_instead_of_scaleref():
+    field = size_field(_model(), scaleref=60.0)
+    mesh = initial_mesh(_model(), _square(), size=field, padding=0.0)
+    np.testing.assert_allclose(np.ptp(mesh.points, axis=0), [600.0, 600.0])
+    _, q, ratio = host_quality(mesh.points, mesh.triangles, field.sample)
+    assert q.min() >= 0.5 and 0.9 <= np.median(ratio) <= 1.1
+
+
+def test_large_count_allowed_only_on_request():
+    with pytest.raises(ValueError, match="allow_large"):
+        initial_mesh(_model(), [_square()], scaleref=50.0, limit=10)
+    mesh = initial_mesh(_model(), [_square()], scaleref=50.0, limit=10, allow_large=True)
+    assert len(mesh.triangles) > 10
