@@ -1,0 +1,239 @@
+"""Conforming output (host, NumPy): curve chains, snapping, layer tags and trimming.
+
+A curve's *chain* is the path of mesh vertices nearest to its successive edge crossings
+(the vertices that close the thesis's polygons, figure 5-5). Consecutive chain vertices
+belong to one crossed triangle, so the chain is a path of mesh edges: the edges that
+represent the curve. Snapping moves the chain vertices onto the curve; the chain edges
+then cut the mesh into layers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.path import Path
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .curves import Curve
+from .mesh import Mesh, signed_areas_host
+
+__all__ = [
+    "curve_chains",
+    "chain_edges",
+    "closest_on_polyline",
+    "snap_to_curves",
+    "layers",
+    "trim",
+    "edges_in",
+    "renumber_layers",
+]
+
+
+def _curve_name(curve: Curve, k: int) -> str:
+    return curve.name or f"curve_{k}"
+
+
+def _loop_points(curve: Curve) -> np.ndarray:
+    return np.vstack([curve.points, curve.points[:1]]) if curve.closed else curve.points
+
+
+def curve_chains(mesh: Mesh, curves: Sequence[Curve]) -> dict[str, np.ndarray]:
+    """Per curve name, the ordered mesh vertices that represent it (host).
+
+    Built from the crossing search: for every crossing of the curve with a mesh edge, in
+    curve order, the nearer end of that edge; repeats and immediate back-steps removed.
+    """
+    from .crossings import curve_crossings
+
+    chains = {}
+    for k, curve in enumerate(curves):
+        name = _curve_name(curve, k)
+        edge_i, edge_j, points = curve_crossings(mesh, curve)
+        if len(edge_i) == 0:
+            chains[name] = np.zeros(0, np.int64)
+            continue
+        di = np.linalg.norm(mesh.points[edge_i] - points, axis=1)
+        dj = np.linalg.norm(mesh.points[edge_j] - points, axis=1)
+        verts = np.where(di <= dj, edge_i, edge_j)
+        chains[name] = _clean_path(verts, curve.closed)
+    return chains
+
+
+def _clean_path(verts: np.ndarray, closed: bool) -> np.ndarray:
+    """Remove consecutive repeats and back-steps a-b-a from a vertex sequence."""
+    out: list[int] = []
+    for v in verts.tolist():
+        if out and out[-1] == v:
+            continue
+        if len(out) >= 2 and out[-2] == v:
+            out.pop()
+            continue
+        out.append(v)
+    if closed and len(out) > 2 and out[0] != out[-1]:
+        out.append(out[0])  # a closed chain ends where it starts
+    return np.asarray(out, dtype=np.int64)
+
+
+def chain_edges(chain: np.ndarray) -> np.ndarray:
+    """Consecutive vertex pairs of a chain as ``(k, 2)`` edges (a closed chain repeats its start)."""
+    if len(chain) < 2:
+        return np.zeros((0, 2), np.int64)
+    e = np.stack([chain[:-1], chain[1:]], axis=1)
+    return e[e[:, 0] != e[:, 1]]
+
+
+def closest_on_polyline(points: np.ndarray, poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points on a polyline ``(k, 2)`` to ``points (n, 2)`` and their distances (host).
+
+    Vectorised over all point-segment pairs in blocks (curves have at most a few thousand
+    segments).
+    """
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    ll = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+    best = np.empty_like(points)
+    dist = np.full(len(points), np.inf)
+    for s in range(0, len(points), 2048):
+        p = points[s : s + 2048, None, :]
+        t = np.clip(np.sum((p - a) * ab, axis=2) / ll, 0.0, 1.0)
+        c = a + t[..., None] * ab
+        d = np.linalg.norm(p - c, axis=2)
+        k = np.argmin(d, axis=1)
+        rows = np.arange(len(k))
+        best[s : s + 2048] = c[rows, k]
+        dist[s : s + 2048] = d[rows, k]
+    return best, dist
+
+
+def _key_points(curves: Sequence[Curve], angle: float = 30.0) -> np.ndarray:
+    """Corners of the curves and the points where two curves meet or cross (host)."""
+    keys = [c.points[c.corners(angle)] for c in curves if len(c.points) > 2]
+    for i in range(len(curves)):
+        for j in range(i + 1, len(curves)):
+            keys.append(_intersections(_loop_points(curves[i]), _loop_points(curves[j])))
+    for c in curves:
+        if not c.closed:
+            keys.append(c.points[[0, -1]])
+    keys = [k.reshape(-1, 2) for k in keys if len(k)]
+    return np.vstack(keys) if keys else np.zeros((0, 2))
+
+
+def _intersections(p: np.ndarray, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    a, b = p[:-1, None, :], p[1:, None, :]
+    c, d = q[None, :-1, :], q[None, 1:, :]
+    r, s = b - a, d - c
+    den = r[..., 0] * s[..., 1] - r[..., 1] * s[..., 0]
+    qa = c - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (qa[..., 0] * s[..., 1] - qa[..., 1] * s[..., 0]) / den
+        u = (qa[..., 0] * r[..., 1] - qa[..., 1] * r[..., 0]) / den
+    hit = (np.abs(den) > 0) & (t >= -tol) & (t <= 1 + tol) & (u >= -tol) & (u <= 1 + tol)
+    pts = (a + t[..., None] * r)[hit]
+    return pts.reshape(-1, 2)
+
+
+def snap_to_curves(
+    mesh: Mesh, curves: Sequence[Curve], chains: dict[str, np.ndarray], max_halvings: int = 12
+) -> tuple[np.ndarray, np.ndarray]:
+    """Move every chain vertex onto its curve; return ``(points (n, 2), snapped mask (n,))``.
+
+    A vertex near a curve corner, a curve end or a junction of two curves goes to that key
+    point; the others to the closest point of their curve. Moves that would invert a
+    triangle are halved until none does (a vertex left off the curve stays unfixed).
+    """
+    pts = mesh.points.copy()
+    target = np.full_like(pts, np.nan)
+    for k, curve in enumerate(curves):
+        chain = chains[_curve_name(curve, k)]
+        if len(chain) == 0:
+            continue
+        proj, _ = closest_on_polyline(pts[chain], _loop_points(curve))
+        fresh = np.isnan(target[chain, 0])
+        target[chain[fresh]] = proj[fresh]
+    keys = _key_points(curves)
+    moving = np.flatnonzero(~np.isnan(target[:, 0]))
+    if len(keys) and len(moving):
+        # Each key point takes the nearest chain vertex.
+        d = np.linalg.norm(pts[moving][None, :, :] - keys[:, None, :], axis=2)
+        nearest = moving[np.argmin(d, axis=1)]
+        target[nearest] = keys
+    step = np.zeros_like(pts)
+    step[moving] = target[moving] - pts[moving]
+    frac = np.ones(len(pts))
+    tri = mesh.triangles
+    for _ in range(max_halvings):
+        trial = pts + frac[:, None] * step
+        bad = signed_areas_host(trial, tri) <= 0
+        if not bad.any():
+            break
+        frac[np.unique(tri[bad])] *= 0.5
+    else:
+        frac[np.unique(tri[signed_areas_host(pts + frac[:, None] * step, tri) <= 0])] = 0.0
+    snapped = np.zeros(len(pts), bool)
+    snapped[moving] = frac[moving] == 1.0
+    return pts + frac[:, None] * step, snapped
+
+
+def layers(mesh: Mesh, chains: dict[str, np.ndarray]) -> np.ndarray:
+    """Region label per triangle: connected components of the triangles with every chain
+    edge cut, numbered by mean depth of their centroids (host)."""
+    tri = mesh.triangles
+    m = len(tri)
+    e = np.sort(tri[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    owner = np.repeat(np.arange(m), 3)
+    key = e[:, 0].astype(np.int64) * mesh.n_points + e[:, 1]
+    cut = set()
+    for name, chain in chains.items():
+        for a, b in chain_edges(chain).tolist():
+            cut.add(min(a, b) * mesh.n_points + max(a, b))
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    same = ks[1:] == ks[:-1]
+    if cut:
+        same &= ~np.isin(ks[1:], np.fromiter(cut, np.int64))
+    a, b = owner[order][:-1][same], owner[order][1:][same]
+    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m))
+    _, labels = connected_components(graph, directed=False)
+    return _by_depth(labels, mesh)
+
+
+def _by_depth(labels: np.ndarray, mesh: Mesh) -> np.ndarray:
+    zc = mesh.points[mesh.triangles, 1].mean(axis=1)
+    uniq, inv = np.unique(labels, return_inverse=True)
+    depth = np.bincount(inv, zc) / np.bincount(inv)
+    rank = np.empty(len(uniq), np.int32)
+    rank[np.argsort(depth, kind="stable")] = np.arange(len(uniq))
+    return rank[inv].astype(np.int32)
+
+
+def renumber_layers(layer: np.ndarray, mesh: Mesh) -> np.ndarray:
+    """Consecutive layer numbers, top down, after triangles were removed (host)."""
+    return _by_depth(layer, mesh) if len(layer) else layer.astype(np.int32)
+
+
+def trim(mesh: Mesh, domain: Curve) -> tuple[Mesh, np.ndarray, np.ndarray]:
+    """Remove the triangles whose centroid lies outside the closed domain curve (figure 5-9).
+
+    Returns ``(mesh, kept_triangles, vertex_map)``; ``vertex_map[old]`` is the new index
+    or -1 for a dropped vertex.
+    """
+    centre = mesh.points[mesh.triangles].mean(axis=1)
+    inside = Path(_loop_points(domain)).contains_points(centre)
+    kept = np.flatnonzero(inside)
+    if len(kept) == 0:
+        raise ValueError(f"no triangle lies inside the domain curve {domain.name!r}")
+    used = np.unique(mesh.triangles[kept])
+    vmap = np.full(mesh.n_points, -1, np.int64)
+    vmap[used] = np.arange(len(used))
+    return Mesh(mesh.points[used], vmap[mesh.triangles[kept]]), kept, vmap
+
+
+def edges_in(chains: dict[str, np.ndarray], vertex_map: np.ndarray) -> dict[str, np.ndarray]:
+    """Chain edges renumbered by ``vertex_map``, dropping edges that lost a vertex."""
+    out = {}
+    for name, chain in chains.items():
+        e = vertex_map[chain_edges(chain)]
+        out[name] = e[(e >= 0).all(axis=1)].astype(np.int32)
+    return out

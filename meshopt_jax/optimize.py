@@ -1,0 +1,376 @@
+"""The thesis's two-stage optimisation (5-3), the outer crossing loop, and the result record.
+
+Stage 1 minimises w1 f1 + w2 f2 with the box-boundary vertices fixed (figure 5-7).
+Stage 2 adds w3n f3 (w3 normalised by eqs. 5-19, 5-20) with only the box corners fixed,
+re-running the host crossing search between inner solves until the crossing structure
+stops changing or f3 stops decreasing (figures 5-8, 5-9). Then the mesh is optionally
+snapped onto the curves (conforming output), trimmed to the domain and tagged by layer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import logging
+import time
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import conform, crossings, energies, fit, geometry, sizing
+from .curves import Curve
+from .mesh import Mesh, signed_areas_host
+from .solvers import TRACE_COUNT, SolveOutcome, SolverOptions, solve
+
+__all__ = ["MeshResult", "optimize", "mesh_model", "DEFAULT_WEIGHTS"]
+
+DEFAULT_WEIGHTS = (1.0, 15.0, 1.0)
+
+ProgressFn = Callable[[str, dict], None]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MeshResult:
+    """A finished mesh with what a simulation needs next.
+
+    Attributes:
+        mesh: the final (trimmed) Mesh; ``points (n, 2)`` and ``triangles (m, 3)`` below.
+        layer: ``(m,)`` int32, the region between the curves each triangle lies in,
+            numbered from the top (smallest mean depth) down.
+        curve_edges: curve name -> ``(k, 2)`` int32 mesh edges (vertex pairs) along it,
+            in curve order.
+        history: one dict per inner solve: stage, round, f1, f2, f3 and total per
+            function evaluation, steps, evaluations, result code, wall time, and the
+            number of energy compilations so far.
+        status: "ok", or why the best valid mesh was returned instead of a converged one.
+        untrimmed: the mesh of the padded box before trimming (for plots).
+        scale: the length (m) the solver coordinates were divided by.
+    """
+
+    mesh: Mesh
+    layer: np.ndarray
+    curve_edges: dict[str, np.ndarray]
+    history: list[dict]
+    status: str
+    untrimmed: Mesh
+    untrimmed_layer: np.ndarray
+    scale: float
+    fit_before_snap: float | None = None
+
+    @property
+    def points(self) -> np.ndarray:
+        return self.mesh.points
+
+    @property
+    def triangles(self) -> np.ndarray:
+        return self.mesh.triangles
+
+
+# ----------------------------------------------------------------------------- energy (traced)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Modes:
+    gradient: str  # "exact" | "thesis": f3's crossing points (fit.fit_energy)
+    size_gradient: str  # "exact" | "thesis": scl at the centroid (sizing.sample_scl)
+    with_fit: bool
+
+
+@functools.lru_cache(maxsize=16)
+def _energy_parts(modes: _Modes):
+    """``parts(points, args) -> (total, f1, f2, f3)`` for one set of modes (traced).
+
+    ``points`` are scaled (metres / scale); args = (triangles, grid, origin, spacing,
+    scale, weights, polygons). The same function object is returned for the same modes,
+    so the compiled solve is reused.
+    """
+
+    def parts(points, args):
+        triangles, grid, origin, spacing, scale, weights, polygons = args
+        di, q = geometry.inscribed_diameter_and_ratio(points, triangles)
+        centre = geometry.centroids(geometry.corners(points, triangles))
+        scl = sizing.sample_scl(grid, origin, spacing, centre * scale, modes.size_gradient) / scale
+        f1 = energies.rms(di / scl - 1.0)
+        f2 = energies.rms(1.0 - q)
+        if modes.with_fit:
+            f3 = fit.fit_energy(points, polygons, gradient=modes.gradient)
+        else:
+            f3 = jnp.zeros((), points.dtype)
+        total = weights[0] * f1 + weights[1] * f2 + weights[2] * f3
+        total = jnp.where(jnp.all(q > 0), total, jnp.inf)
+        return total, f1, f2, f3
+
+    return parts
+
+
+# ----------------------------------------------------------------------------- host driver
+
+
+def _reporter(progress) -> ProgressFn:
+    if progress is None:
+        return lambda stage, info: None
+    if isinstance(progress, logging.Logger):
+        return lambda stage, info: progress.info(
+            "%s: %s", stage, ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in info.items())
+        )
+    return progress
+
+
+def _check_inputs(model, curves: Sequence[Curve], weights) -> tuple[Curve, list[Curve]]:
+    if len(weights) != 3 or any(not np.isfinite(w) or w < 0 for w in weights):
+        raise ValueError(f"weights must be three finite numbers >= 0, got {tuple(weights)}")
+    curves = list(curves)
+    for c in curves:
+        c.check_inside(model)
+    closed = [c for c in curves if c.closed]
+    if not closed:
+        raise ValueError("no closed domain curve among the curves: the first closed curve bounds the domain")
+    return closed[0], curves
+
+
+def _valid(points: np.ndarray, triangles: np.ndarray) -> bool:
+    return bool(np.all(signed_areas_host(points, triangles) > 0))
+
+
+class _Run:
+    """State shared by the stages of one optimisation (host)."""
+
+    def __init__(self, mesh: Mesh, size: sizing.SizeField, weights, options, modes, report):
+        self.triangles = jnp.asarray(mesh.triangles)
+        self.scale = float(np.median(size.sample(mesh.points)))
+        self.grid, self.origin, self.spacing = size.jax_arrays()
+        self.weights = weights
+        self.options = options
+        self.gradient, self.size_gradient = modes
+        self.report = report
+        self.history: list[dict] = []
+        self.compiles_at_start = TRACE_COUNT["energy"]
+        self.mesh = mesh
+
+    def args(self, weights, polygons):
+        return (
+            self.triangles,
+            self.grid,
+            self.origin,
+            self.spacing,
+            jnp.asarray(self.scale),
+            jnp.asarray(weights, dtype=jnp.float64),
+            polygons,
+        )
+
+    def run(self, stage: str, rnd: int, y: np.ndarray, fixed: np.ndarray, weights, polygons) -> SolveOutcome:
+        modes = _Modes(self.gradient, self.size_gradient, polygons is not None)
+        out = solve(_energy_parts(modes), y, fixed, self.args(weights, polygons), self.options)
+        if not _valid(out.y, self.mesh.triangles):
+            # The guard should make this impossible; never hand back a tangled mesh.
+            out = dataclasses.replace(out, y=y, result="invalid_mesh_rejected")
+        vals = np.array(out.values) if out.values else np.zeros((0, 4))
+        record = {
+            "stage": stage,
+            "round": rnd,
+            "total": vals[:, 0].tolist(),
+            "f1": vals[:, 1].tolist(),
+            "f2": vals[:, 2].tolist(),
+            "f3": vals[:, 3].tolist(),
+            "steps": out.steps,
+            "evaluations": out.evaluations,
+            "result": out.result,
+            "wall_s": out.wall_s,
+            "compilations": TRACE_COUNT["energy"] - self.compiles_at_start,
+            "weights": [float(w) for w in weights],
+        }
+        self.history.append(record)
+        last = vals[np.isfinite(vals[:, 0])][-1] if len(vals) else [np.nan] * 4
+        self.report(
+            stage,
+            {"round": rnd, "f1": float(last[1]), "f2": float(last[2]), "f3": float(last[3]),
+             "steps": out.steps, "result": out.result, "time_s": out.wall_s},
+        )
+        return out
+
+    def energy_values(self, y: np.ndarray, weights, polygons) -> tuple[float, float, float, float]:
+        modes = _Modes(self.gradient, self.size_gradient, polygons is not None)
+        vals = _jit_parts(modes)(jnp.asarray(y), self.args(weights, polygons))
+        return tuple(float(v) for v in vals)
+
+
+@functools.lru_cache(maxsize=16)
+def _jit_parts(modes: _Modes):
+    return jax.jit(_energy_parts(modes))
+
+
+def _corner_mask(points: np.ndarray) -> np.ndarray:
+    """The vertices at the four corners of the points' bounding box (host)."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    tol = 1e-9 * np.max(hi - lo)
+    mask = np.zeros(len(points), dtype=bool)
+    for cx in (lo[0], hi[0]):
+        for cz in (lo[1], hi[1]):
+            d = np.abs(points[:, 0] - cx) + np.abs(points[:, 1] - cz)
+            k = int(np.argmin(d))
+            if d[k] <= 2 * tol:
+                mask[k] = True
+    return mask
+
+
+def optimize(
+    mesh: Mesh,
+    model: sizing.VelocityModel,
+    curves: Sequence[Curve],
+    *,
+    scaleref: float | None = None,
+    size: sizing.SizeField | None = None,
+    weights: Sequence[float] = DEFAULT_WEIGHTS,
+    solver: str = "lbfgs",
+    gradient: str = "exact",
+    size_gradient: str = "exact",
+    snap: bool = True,
+    max_rounds: int = 6,
+    w3_offset: int = 0,
+    max_steps: int = 400,
+    rtol: float = 1e-8,
+    atol: float = 1e-5,
+    fixed: np.ndarray | None = None,
+    progress=None,
+) -> MeshResult:
+    """Optimise any starting mesh covering the domain: the two stages, snap, trim, layers.
+
+    Args:
+        mesh: the starting mesh (e.g. from ``initial_mesh`` or a Gmsh file); must cover the
+            closed domain curve.
+        model, curves: the velocity model and the curves (the first closed one bounds the
+            domain; open ones are interfaces, faults).
+        scaleref / size: the size rule (eq. 5-1) or a ready SizeField.
+        weights: (w1, w2, w3) of eq. 5-18a; w3 is normalised by eqs. 5-19, 5-20, with
+            ``w3_offset`` added to ordf3 (a positive offset lowers w3n).
+        solver: "lbfgs" or "bfgs" (dense; refused above a few thousand vertices).
+        gradient: "exact" (autodiff through the crossing points) or "thesis" (eqs. 5-16,
+            5-17: crossing points held constant).
+        size_gradient: "exact" or "thesis" (scl constant per triangle, after eq. 5-5).
+        snap: move the vertices along each curve onto it, then re-solve f1 + f2 with them
+            fixed (conforming output). ``False`` returns the thesis's result as it is.
+        fixed: stage 1's fixed vertices; default ``mesh.fixed`` or the mesh boundary.
+        progress: None (quiet), a ``logging.Logger`` or ``callback(stage, info)``.
+    """
+    if gradient not in ("exact", "thesis"):
+        raise ValueError(f"gradient must be 'exact' or 'thesis', got {gradient!r}")
+    if max_rounds < 1:
+        raise ValueError(f"max_rounds must be >= 1, got {max_rounds}")
+    domain, curves = _check_inputs(model, curves, weights)
+    if size is None:
+        if scaleref is None:
+            raise ValueError("give scaleref (eq. 5-1) or a SizeField as size=")
+        size = sizing.size_field(model, scaleref=scaleref)
+    options = SolverOptions(name=solver, rtol=rtol, atol=atol, max_steps=max_steps)
+    report = _reporter(progress)
+    w1, w2, w3 = (float(w) for w in weights)
+    run = _Run(mesh, size, (w1, w2, w3), options, (gradient, size_gradient), report)
+    scale = run.scale
+    y = mesh.points / scale
+    status = "ok"
+
+    # Stage 1 (figure 5-7): f1 + f2, box boundary fixed.
+    fixed1 = mesh.fixed if fixed is None and mesh.fixed is not None else fixed
+    if fixed1 is None:
+        fixed1 = mesh.boundary_vertices()
+    out = run.run("stage1", 0, y, np.asarray(fixed1, bool), (w1, w2, 0.0), None)
+    y = out.y
+    if out.result not in ("successful", "max_steps_reached"):
+        status = f"stage1: {out.result}"
+
+    # Stage 2 (figures 5-8, 5-9): all three terms, only the corners fixed.
+    fixed2 = _corner_mask(mesh.points)
+    w3n = None
+    signature = None
+    f3_prev = np.inf
+    polys = None
+    if w3 > 0 and curves:
+        for rnd in range(max_rounds):
+            polys = crossings.curve_polygons(Mesh(y * scale, mesh.triangles), curves)
+            polys_scaled = polys.scaled(1.0 / scale)
+            sig = polys.signature()
+            if sig == signature:
+                break
+            signature = sig
+            f3_now = run.energy_values(y, (w1, w2, 1.0), polys_scaled)[3]
+            if w3n is None:
+                w3n = fit.normalised_weight(w3, f3_now, w3_offset)
+            out = run.run("stage2", rnd, y, fixed2, (w1, w2, w3n), polys_scaled)
+            y_new = out.y
+            f3_new = run.energy_values(y_new, (w1, w2, 1.0), polys_scaled)[3]
+            y = y_new
+            if out.result not in ("successful", "max_steps_reached"):
+                status = f"stage2 round {rnd}: {out.result}"
+                break
+            if f3_new >= 0.999 * f3_prev:
+                break
+            f3_prev = f3_new
+
+    points = y * scale
+    mesh_opt = Mesh(points, mesh.triangles)
+    fit_before = None
+    if curves:
+        chains = conform.curve_chains(mesh_opt, curves)
+        fit_before = conform.max_curve_distance(mesh_opt, curves, chains)
+        if snap:
+            points, snapped = conform.snap_to_curves(mesh_opt, curves, chains)
+            fixed3 = snapped | fixed2
+            out = run.run("snap", 0, points / scale, fixed3, (w1, w2, 0.0), None)
+            points = out.y * scale
+            mesh_opt = Mesh(points, mesh.triangles)
+            chains = conform.curve_chains(mesh_opt, curves)
+        layer_full = conform.layers(mesh_opt, chains)
+    else:
+        chains = {}
+        layer_full = np.zeros(mesh_opt.n_triangles, np.int32)
+
+    trimmed, kept_tri, vertex_map = conform.trim(mesh_opt, domain)
+    curve_edges = conform.edges_in(chains, vertex_map)
+    layer = conform.renumber_layers(layer_full[kept_tri], trimmed)
+    report("done", {"triangles": trimmed.n_triangles, "points": trimmed.n_points, "status": status})
+    return MeshResult(
+        mesh=trimmed,
+        layer=layer,
+        curve_edges=curve_edges,
+        history=run.history,
+        status=status,
+        untrimmed=mesh_opt,
+        untrimmed_layer=layer_full,
+        scale=scale,
+        fit_before_snap=fit_before,
+    )
+
+
+def mesh_model(
+    model: sizing.VelocityModel,
+    curves: Sequence[Curve],
+    *,
+    scaleref: float | None = None,
+    size: sizing.SizeField | None = None,
+    padding: float | None = None,
+    seed: int = 0,
+    allow_large: bool = False,
+    progress=None,
+    **kwargs,
+) -> MeshResult:
+    """The main job: initial size-adapted mesh (5-1), then :func:`optimize`.
+
+    All of :func:`optimize`'s keywords (weights, solver, gradient, snap, ...) pass through.
+    Bad input (a curve outside the model, scaleref <= 0, too many triangles) is refused
+    before any solve.
+    """
+    from .initial import initial_mesh
+
+    if scaleref is not None and not (np.isfinite(scaleref) and scaleref > 0):
+        raise ValueError(f"scaleref must be a finite number > 0 (metres), got {scaleref}")
+    _check_inputs(model, curves, kwargs.get("weights", DEFAULT_WEIGHTS))
+    if size is None:
+        if scaleref is None:
+            raise ValueError("give scaleref (eq. 5-1) or a SizeField as size=")
+        size = sizing.size_field(model, scaleref=scaleref)
+    t0 = time.perf_counter()
+    mesh = initial_mesh(model, curves, size=size, padding=padding, seed=seed, allow_large=allow_large, progress=progress)
+    _reporter(progress)("initial", {"triangles": mesh.n_triangles, "time_s": time.perf_counter() - t0})
+    return optimize(mesh, model, curves, size=size, progress=progress, **kwargs)

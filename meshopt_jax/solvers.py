@@ -1,0 +1,152 @@
+"""One inner minimisation of a jitted energy with optimistix (LBFGS or BFGS).
+
+The solve runs in scaled coordinates (metres divided by a length, the median target size)
+so that optimistix's first unit step along -g cannot tangle the mesh and its y-tolerance
+means "fraction of an element". Vertices marked fixed are held by a mask: the energy
+sees ``where(fixed, y_start, y)``, so their gradient is exactly zero (thesis 5-3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Bool, Float
+
+__all__ = ["SolverOptions", "make_solver", "solve", "SolveOutcome", "BFGS_MAX_VARIABLES"]
+
+#: Dense BFGS stores a (2n x 2n) float64 matrix; above this many variables it needs > ~2 GB.
+BFGS_MAX_VARIABLES = 16_000
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """Options of one inner solve (immutable, hashable: it keys the compiled solve).
+
+    ``rtol``/``atol`` are optimistix's Cauchy tolerances on the change of y (scaled
+    coordinates, so ``atol=1e-4`` is 1e-4 of a median element) and of f.
+    """
+
+    name: str = "lbfgs"
+    rtol: float = 1e-8
+    atol: float = 1e-5
+    max_steps: int = 400
+    history_length: int = 10
+
+    def __post_init__(self):
+        if self.name not in ("lbfgs", "bfgs"):
+            raise ValueError(f"solver must be 'lbfgs' or 'bfgs', got {self.name!r}")
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
+
+
+def make_solver(options: SolverOptions) -> optx.AbstractMinimiser:
+    if options.name == "bfgs":
+        return optx.BFGS(rtol=options.rtol, atol=options.atol)
+    return optx.LBFGS(rtol=options.rtol, atol=options.atol, history_length=options.history_length)
+
+
+def check_solver_size(options: SolverOptions, n_variables: int) -> None:
+    """Refuse dense BFGS where its (n x n) matrix would not fit comfortably in memory (host)."""
+    if options.name == "bfgs" and n_variables > BFGS_MAX_VARIABLES:
+        gb = 8.0 * n_variables**2 / 1e9
+        raise ValueError(
+            f"dense BFGS on {n_variables} variables would store a {n_variables} x {n_variables} "
+            f"matrix ({gb:.1f} GB); use solver='lbfgs' (the limit is {BFGS_MAX_VARIABLES} variables)"
+        )
+
+
+@dataclasses.dataclass
+class SolveOutcome:
+    """What one inner solve did. ``values`` holds (total, f1, f2, f3) per function evaluation."""
+
+    y: np.ndarray
+    steps: int
+    result: str
+    wall_s: float
+    values: list[tuple[float, float, float, float]]
+
+    @property
+    def evaluations(self) -> int:
+        return len(self.values)
+
+
+EnergyParts = Callable[[Float[Array, "n 2"], object], tuple]
+"""``parts(points, args) -> (total, f1, f2, f3)``: a pure JAX function of scaled points."""
+
+# Counts traces of the energy, i.e. compilations of a solve (read by the optimiser's history).
+TRACE_COUNT = {"energy": 0}
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled_solve(parts: EnergyParts, options: SolverOptions):
+    solver = make_solver(options)
+
+    def energy(y, args):
+        TRACE_COUNT["energy"] += 1
+        y_start, fixed, energy_args = args
+        points = jnp.where(fixed[:, None], y_start, y)
+        total, f1, f2, f3 = parts(points, energy_args)
+        jax.debug.callback(_record, total, f1, f2, f3)
+        return total
+
+    @eqx.filter_jit
+    def run(y0, fixed, energy_args):
+        sol = optx.minimise(
+            energy,
+            solver,
+            y0,
+            (y0, fixed, energy_args),
+            max_steps=options.max_steps,
+            throw=False,
+        )
+        return sol.value, sol.stats["num_steps"], sol.result
+
+    return run
+
+
+_RECORDS: list[tuple[float, float, float, float]] = []
+
+
+def _record(total, f1, f2, f3) -> None:
+    _RECORDS.append((float(total), float(f1), float(f2), float(f3)))
+
+
+def solve(
+    parts: EnergyParts,
+    y0: Float[np.ndarray, "n 2"],
+    fixed: Bool[np.ndarray, " n"],
+    energy_args,
+    options: SolverOptions,
+) -> SolveOutcome:
+    """Minimise ``parts(...)[0]`` from ``y0`` with the fixed vertices held (host driver).
+
+    ``parts`` must be the same Python object across calls for the compiled solve to be
+    reused; the arrays in ``energy_args`` may change as long as their shapes do not.
+    """
+    check_solver_size(options, 2 * int(np.sum(~np.asarray(fixed))))
+    run = _compiled_solve(parts, options)
+    _RECORDS.clear()
+    t0 = time.perf_counter()
+    y, steps, result = run(jnp.asarray(y0), jnp.asarray(fixed), energy_args)
+    y = np.asarray(jax.block_until_ready(y))
+    wall = time.perf_counter() - t0
+    values = list(_RECORDS)
+    _RECORDS.clear()
+    message = _result_name(result)
+    return SolveOutcome(y=np.where(np.asarray(fixed)[:, None], y0, y), steps=int(steps), result=message, wall_s=wall, values=values)
+
+
+def _result_name(result) -> str:
+    for name in ("successful", "max_steps_reached", "nonlinear_divergence", "nonlinear_max_steps_reached"):
+        item = getattr(optx.RESULTS, name, None)
+        if item is not None and bool(result == item):
+            return name
+    return "failed"
