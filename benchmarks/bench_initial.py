@@ -1,0 +1,115 @@
+"""Benchmark: the initial size-adapted mesh (initial.py) at about 1e4, 1e5 and 1e6 triangles.
+
+Built-in model 1 with scaleref chosen for each target count (default padding). Times
+`initial_mesh` end to end (size field, count check, points, smoothing, Delaunay, Mesh
+validation and Hilbert reordering); host code only, so no compilation to separate.
+Writes the table into the "## Initial mesh" section of benchmarks/RESULTS.md.
+
+    python -m benchmarks.bench_initial [--targets 1e4 1e5 1e6] [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import scipy
+
+from benchmarks._common import machine, write_section
+from meshopt_jax import examples
+from meshopt_jax.initial import initial_mesh
+from meshopt_jax.sizing import expected_triangles, size_field
+
+TITLE = "Initial mesh"
+
+
+def quality(mesh, field):
+    p, t = mesh.points, mesh.triangles
+    a, b, c = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
+    s = 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
+    l1, l2, l3 = (np.linalg.norm(u - v, axis=1) for u, v in ((b, a), (c, b), (a, c)))
+    di = 4 * s / (l1 + l2 + l3)
+    q = 2 * di / (l1 * l2 * l3 / (2 * s))
+    r = di / field.sample((a + b + c) / 3)
+    return q, r
+
+
+def box_of(ex, scaleref):
+    field = size_field(ex.model, scaleref=scaleref)
+    lo, hi = ex.domain.points.min(0), ex.domain.points.max(0)
+    g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 201), np.linspace(lo[1], hi[1], 201)), -1).reshape(-1, 2)
+    pad = 2.0 * field.sample(g).max()
+    box = np.array([[lo[0] - pad, lo[1] - pad], [hi[0] + pad, lo[1] - pad], [hi[0] + pad, hi[1] + pad], [lo[0] - pad, hi[1] + pad]])
+    return field, expected_triangles(field, box)
+
+
+def scaleref_for(ex, target):
+    s = ex.scaleref
+    for _ in range(4):
+        _, e = box_of(ex, s)
+        s *= np.sqrt(e / target)
+    return float(s)
+
+
+def run(targets):
+    ex = examples.load("model1")
+    rows = []
+    for target in targets:
+        s = scaleref_for(ex, target)
+        field, expected = box_of(ex, s)
+        t0 = time.perf_counter()
+        mesh = initial_mesh(ex.model, ex.curves, scaleref=s, allow_large=True)
+        dt = time.perf_counter() - t0
+        q, r = quality(mesh, field)
+        row = dict(
+            target=target, scaleref=s, points=len(mesh.points), triangles=len(mesh.triangles),
+            expected=expected, seconds=dt, qmin=q.min(), qmean=q.mean(), med=np.median(r),
+            frac=np.mean((r >= 0.75) & (r <= 1.25)), f1=np.sqrt(np.mean((r - 1) ** 2)),
+        )
+        rows.append(row)
+        print(
+            f"{target:9.0e}  scaleref {s:7.3f}  {row['triangles']:8d} tri ({row['triangles'] / expected:.3f} of expected)"
+            f"  {dt:7.2f} s  q min {row['qmin']:.3f} mean {row['qmean']:.4f}  median di/scl {row['med']:.4f}"
+            f"  in [0.75,1.25] {row['frac']:.4f}  f1 {row['f1']:.4f}",
+            flush=True,
+        )
+    return rows
+
+
+def table(rows) -> str:
+    lines = [
+        f"`python -m benchmarks.bench_initial`; {machine()}; SciPy {scipy.__version__}.",
+        "",
+        "Built-in model 1, scaleref set for each target, default padding (2 max scl); wall time of "
+        "`initial_mesh` end to end (host NumPy/SciPy only, nothing to compile: size field, count check, "
+        "points, DistMesh steps, Delaunay, Mesh validation, Hilbert reordering); q = 2 di/do; di/scl "
+        "with scl at the centroid; f1 = sqrt(mean (di/scl - 1)^2).",
+        "",
+        "| target | scaleref (m) | vertices | triangles | / expected | time (s) | q min | q mean "
+        "| median di/scl | di/scl in [0.75, 1.25] | f1 |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['target']:.0e} | {r['scaleref']:.3f} | {r['points']} | {r['triangles']} "
+            f"| {r['triangles'] / r['expected']:.3f} | {r['seconds']:.2f} | {r['qmin']:.3f} | {r['qmean']:.4f} "
+            f"| {r['med']:.4f} | {r['frac']:.4f} | {r['f1']:.4f} |"
+        )
+    lines += ["", "Target: 1e6 triangles in under 60 s on the 2-core machine (Gmsh: about 45 s there)."]
+    return "\n".join(lines)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--targets", type=float, nargs="+", default=[1e4, 1e5, 1e6])
+    ap.add_argument("--no-write", action="store_true", help="print only, leave RESULTS.md alone")
+    args = ap.parse_args()
+    rows = run(args.targets)
+    if not args.no_write:
+        write_section(TITLE, table(rows))
+        print(f"wrote the '## {TITLE}' section of benchmarks/RESULTS.md")
+
+
+if __name__ == "__main__":
+    main()
