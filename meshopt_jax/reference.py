@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from jaxtyping import Float, Int
 
-__all__ = ["triangle_terms", "f1_g1", "f2_g2", "f12_g12"]
+__all__ = ["triangle_terms", "f1_g1", "f2_g2", "f12_g12", "f3_g3_thesis"]
 
 
 def _scatter(
@@ -106,3 +106,39 @@ def f12_g12(points, triangles, scl, w1: float = 1.0, w2: float = 1.0):
     f1, g1 = f1_g1(points, triangles, scl, t)
     f2, g2 = f2_g2(points, triangles, t)
     return w1 * f1 + w2 * f2, w1 * g1 + w2 * g2
+
+
+def f3_g3_thesis(points: Float[np.ndarray, "n 2"], polygons) -> tuple[float, Float[np.ndarray, "n 2"]]:
+    """The thesis's f3 (eq. 5-15) and its partial g3 (eqs. 5-14, 5-16, 5-17), host.
+
+    ``polygons`` is a ``crossings.Polygons``. Crossing points come from eq. 5-11 solved as
+    a 2x2 linear system, and are constants for the derivative: only polygon nodes that
+    are mesh vertices get g_i = pa * 0.5 (z_{i+1} - z_{i-1}, x_{i-1} - x_{i+1}).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    m = np.asarray(polygons.mask)
+    kind = np.asarray(polygons.kind)[m]
+    i, j = np.asarray(polygons.i)[m], np.asarray(polygons.j)[m]
+    a, b = np.asarray(polygons.a)[m], np.asarray(polygons.b)[m]
+    poly = np.asarray(polygons.poly)[m]
+    nxt = np.asarray(polygons.next)[m]  # used nodes come first, so indices are unchanged
+    prv = np.empty_like(nxt)
+    prv[nxt] = np.arange(len(nxt))
+    pos = np.where((kind == 0)[:, None], pts[i], a)
+    c = np.flatnonzero(kind == 2)
+    if len(c):
+        # (1 - mu) xv1 + mu xv2 = (1 - la) xlast + la xcurr  ->  [xv2 - xv1, xlast - xcurr] [mu, la] = xlast - xv1
+        M = np.stack([pts[j[c]] - pts[i[c]], a[c] - b[c]], axis=-1)
+        sol = np.linalg.solve(M, (a[c] - pts[i[c]])[..., None])[..., 0]
+        pos[c] = pts[i[c]] + sol[:, :1] * (pts[j[c]] - pts[i[c]])
+    x, z = pos[:, 0], pos[:, 1]
+    npoly = int(polygons.n_polygons)
+    pa = 0.5 * np.bincount(poly, x * z[nxt] - x[nxt] * z, minlength=npoly)  # eq. 5-13
+    f3 = 0.5 * float(np.sum(pa**2))  # eq. 5-15
+    gp = 0.5 * np.stack([z[nxt] - z[prv], x[prv] - x[nxt]], axis=-1)  # eqs. 5-14, 5-16
+    per = pa[poly][:, None] * gp  # eq. 5-17, per node
+    v = kind == 0
+    g = np.zeros_like(pts)
+    g[:, 0] = np.bincount(i[v], per[v, 0], minlength=len(pts))
+    g[:, 1] = np.bincount(i[v], per[v, 1], minlength=len(pts))
+    return f3, g
