@@ -158,6 +158,37 @@ class _Topo:
     tree: cKDTree
 
 
+_CONNECTIVITY_CACHE: dict = {}
+
+
+def _connectivity(tri, n_points):
+    """Neighbour table, vertex-to-triangle CSR and boundary edges; cached on the triangles.
+
+    The connectivity stays fixed while the vertices move, so the outer loop builds it once
+    (a few recent triangle arrays are kept, keyed by a digest of their bytes).
+    """
+    key = (tri.shape, n_points, hashlib.sha1(np.ascontiguousarray(tri).tobytes()).hexdigest())
+    hit = _CONNECTIVITY_CACHE.get(key)
+    if hit is not None:
+        return hit
+    nbr = triangle_neighbours(tri)
+    flat = tri.ravel()
+    order = np.argsort(flat, kind="stable")
+    vt_tri = order // 3
+    vt_ptr = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n_points))])
+    bt, bk = np.nonzero(nbr < 0)
+    bu = tri[bt, (bk + 1) % 3]
+    bw = tri[bt, (bk + 2) % 3]
+    bv = np.unique(np.concatenate([bu, bw]))
+    out = (nbr, vt_ptr, vt_tri, bu, bw, bt, bv)
+    for x in out:
+        x.setflags(write=False)
+    if len(_CONNECTIVITY_CACHE) >= 4:
+        _CONNECTIVITY_CACHE.pop(next(iter(_CONNECTIVITY_CACHE)))
+    _CONNECTIVITY_CACHE[key] = out
+    return out
+
+
 def _topology(points, triangles) -> _Topo:
     tri = np.asarray(triangles, dtype=np.int64)
     pts = np.asarray(points, dtype=np.float64)
@@ -171,15 +202,7 @@ def _topology(points, triangles) -> _Topo:
             f"{int((~(area > 0)).sum())} triangles are not counter-clockwise with positive area; "
             f"first is triangle {t} {tri[t].tolist()}: the crossing search needs a valid mesh"
         )
-    nbr = triangle_neighbours(tri)
-    flat = tri.ravel()
-    order = np.argsort(flat, kind="stable")
-    vt_tri = order // 3
-    vt_ptr = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=len(pts)))])
-    bt, bk = np.nonzero(nbr < 0)
-    bu = tri[bt, (bk + 1) % 3]
-    bw = tri[bt, (bk + 2) % 3]
-    bv = np.unique(np.concatenate([bu, bw]))
+    nbr, vt_ptr, vt_tri, bu, bw, bt, bv = _connectivity(tri, len(pts))
     tree = cKDTree(c.mean(axis=1))
     return _Topo(pts, tri, nbr, vt_ptr, vt_tri, bu, bw, bt, bv, tree)
 
@@ -249,8 +272,25 @@ def _locate(topo: _Topo, q):
         k_out[sel] = k[r, first[r]]
         todo = todo[~hit]
     if len(todo):
+        # Misses (outside, or in slivers far from their centroid, e.g. along a convex
+        # hull): walk from the nearest centroid to the point; the walk clips at the boundary.
+        _, t0 = topo.tree.query(q[todo], k=1)
+        t0 = np.asarray(t0).reshape(-1)
+        start = topo.points[topo.tri[t0]].mean(axis=1)
+        walk = _Walk(topo, start, q[todo])
+        walk.run(t0, np.full(len(todo), _LOC_IN), np.zeros(len(todo), dtype=np.int64))
+        te = walk.t_end
+        r = np.flatnonzero(te >= 0)
+        ok, kind, k = _classify(topo, te[r], q[todo[r]])
+        r, kind, k = r[ok], kind[ok], k[ok]
+        tri_out[todo[r]], kind_out[todo[r]], k_out[todo[r]] = te[r], kind, k
+        hit = np.zeros(len(todo), dtype=bool)
+        hit[r] = True
+        hit |= te == OUTSIDE
+        todo = todo[~hit]
+    if len(todo):
         inside = _inside_boundary(topo, q[todo])
-        for qi in todo[inside]:  # rare: badly shaped triangles far from their centroid
+        for qi in todo[inside]:  # rare: the walk ended along an edge
             ok, kind, k = _classify(topo, np.arange(m), np.broadcast_to(q[qi], (m, 2)))
             hit = np.flatnonzero(ok)
             if len(hit):
