@@ -1,0 +1,387 @@
+"""Mesh quality and curve-fit metrics for a finished mesh (host, NumPy and SciPy).
+
+`quality_report` gathers counts, angles, radius ratio q, size ratio di / scl, the
+energies f1, f2, f3, how closely the mesh edges follow each curve, and an estimate of
+the stable time step of an explicit P1 wave solver. `curve_distances` is the per-curve
+part on its own.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from jaxtyping import Float, Int
+from scipy.spatial import cKDTree
+
+from .curves import Curve
+from .mesh import Mesh
+from .sizing import SizeField, VelocityModel, size_field
+
+__all__ = [
+    "QualityReport",
+    "quality_report",
+    "curve_distances",
+    "triangle_quality",
+    "TIME_STEP_CONSTANT",
+    "FIT_TOLERANCE",
+]
+
+#: C in dt = C * min(di / vp); see `quality_report` for where it comes from.
+TIME_STEP_CONSTANT = 1.0 / math.sqrt(3.0)
+
+#: a curve point counts as "on" the mesh edges within this many local scl.
+FIT_TOLERANCE = 0.05
+
+
+# ----------------------------------------------------------------------------- per triangle
+
+
+def triangle_quality(mesh: Mesh) -> dict[str, np.ndarray]:
+    """Per-triangle geometry on the host in float64 (NumPy, same formulas as geometry.py).
+
+    Returns a dict of arrays: ``area`` (m,), ``edges`` (m, 3) lengths (h21, h32, h13),
+    ``di`` inscribed diameter (eq. 5-3), ``do`` circumscribed diameter (eq. 5-7),
+    ``q`` = 2 di / do (eq. 5-8), ``angles`` (m, 3) in degrees, ``centroids`` (m, 2).
+    """
+    c = mesh.points[mesh.triangles]
+    d = c[:, [1, 2, 0]] - c  # edge k runs from corner k to corner k+1
+    h = np.linalg.norm(d, axis=2)
+    area = 0.5 * (d[:, 0, 0] * (c[:, 2, 1] - c[:, 0, 1]) - (c[:, 2, 0] - c[:, 0, 0]) * d[:, 0, 1])
+    perimeter = h.sum(axis=1)
+    di = 4.0 * area / perimeter
+    do = h.prod(axis=1) / (2.0 * area)
+    ang = np.empty_like(h)
+    for k in range(3):
+        a = c[:, (k + 1) % 3] - c[:, k]
+        b = c[:, (k + 2) % 3] - c[:, k]
+        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        ang[:, k] = np.degrees(np.arctan2(np.abs(cross), np.sum(a * b, axis=1)))
+    return {
+        "area": area,
+        "edges": h,
+        "di": di,
+        "do": do,
+        "q": 2.0 * di / do,
+        "angles": ang,
+        "centroids": c.mean(axis=1),
+    }
+
+
+# ----------------------------------------------------------------------------- curve fit
+
+
+def _segment_distance(p, a, b):
+    """Distance from points p (..., 2) to segments a-b (..., 2), broadcast. NumPy."""
+    ab = b - a
+    t = np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300)
+    t = np.clip(t, 0.0, 1.0)
+    foot = a + t[..., None] * ab
+    return np.linalg.norm(p - foot, axis=-1)
+
+
+def nearest_edge_distance(
+    mesh: Mesh, points: Float[np.ndarray, "k 2"], k: int = 16
+) -> tuple[Float[np.ndarray, " k"], Int[np.ndarray, " k"]]:
+    """Distance from each point to the nearest mesh edge (any edge), and that edge's index
+    into ``mesh.edges()``. Host, exact.
+
+    A KD-tree over edge midpoints gives each point its ``k`` nearest candidates. If the
+    nearest edge is at distance d, its midpoint is within d + L/2 (L the longest edge), so
+    the candidate set is complete when its farthest midpoint lies beyond best + L/2; the
+    points where it does not are redone with twice as many candidates, until complete.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    edges = mesh.edges()
+    a, b = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
+    half = 0.5 * float(np.max(np.linalg.norm(b - a, axis=1)))
+    tree = cKDTree(0.5 * (a + b))
+    best = np.empty(len(pts))
+    which = np.empty(len(pts), dtype=np.int64)
+    todo = np.arange(len(pts))
+    while len(todo):
+        k = min(k, len(edges))
+        mid_dist, cand = tree.query(pts[todo], k=k)
+        mid_dist, cand = mid_dist.reshape(len(todo), k), cand.reshape(len(todo), k)
+        dist = _segment_distance(pts[todo, None, :], a[cand], b[cand])
+        j = np.argmin(dist, axis=1)
+        rows = np.arange(len(todo))
+        best[todo], which[todo] = dist[rows, j], cand[rows, j]
+        if k == len(edges):
+            break
+        todo = todo[mid_dist[:, -1] <= best[todo] + half]
+        k *= 2
+    return best, which
+
+
+def _inside_mesh(mesh: Mesh, points: np.ndarray) -> np.ndarray:
+    """Whether each point lies in some triangle (boundary included, up to rounding). Host."""
+    from matplotlib.tri import Triangulation
+
+    try:
+        finder = Triangulation(mesh.points[:, 0], mesh.points[:, 1], mesh.triangles).get_trifinder()
+        return finder(points[:, 0], points[:, 1]) >= 0
+    except (RuntimeError, ValueError):
+        pass
+    # Fallback for a triangulation matplotlib calls invalid: barycentric tests against
+    # the triangles whose centroid is within the largest centroid-corner distance.
+    c = mesh.points[mesh.triangles]
+    cen = c.mean(axis=1)
+    r = float(np.max(np.linalg.norm(c - cen[:, None], axis=2)))
+    tree = cKDTree(cen)
+    inside = np.zeros(len(points), dtype=bool)
+    for i, cand in enumerate(tree.query_ball_point(points, r)):
+        if not cand:
+            continue
+        t = c[cand]
+        p = points[i]
+        s = [
+            (t[:, (k + 1) % 3, 0] - t[:, k, 0]) * (p[1] - t[:, k, 1])
+            - (t[:, (k + 1) % 3, 1] - t[:, k, 1]) * (p[0] - t[:, k, 0])
+            for k in range(3)
+        ]
+        scale = 1e-12 * r * r
+        inside[i] = bool(np.any((s[0] >= -scale) & (s[1] >= -scale) & (s[2] >= -scale)))
+    return inside
+
+
+def _subdivide(curve: Curve, spacing: float) -> np.ndarray:
+    """The curve's vertices with each segment cut into ceil(length / spacing) equal pieces
+    (closing segment of a closed curve included, first point not repeated). Host.
+
+    Done here rather than with `Curve.resample`, whose new Curve re-checks a closed curve
+    for self-crossings in quadratic time.
+    """
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"spacing must be a positive number of metres, got {spacing!r}")
+    loop = np.vstack([curve.points, curve.points[:1]]) if curve.closed else curve.points
+    a, b = loop[:-1], loop[1:]
+    n = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / spacing).astype(np.int64))
+    seg = np.repeat(np.arange(len(a)), n)
+    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+    dense = a[seg] + t[:, None] * (b - a)[seg]
+    return dense if curve.closed else np.vstack([dense, loop[-1:]])
+
+
+def _default_spacing(curve: Curve, size: SizeField) -> float:
+    return float(np.min(size.sample(curve.points))) / 20.0
+
+
+def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | None = None) -> dict:
+    """How closely the mesh edges follow one curve. Host.
+
+    The curve is sampled at most ``spacing`` metres apart (default: 1/20 of the smallest
+    scl at its vertices), its vertices included. For each sample point the distance to the nearest mesh
+    edge (any edge, point-to-segment) is divided by scl there. Each point stands for its
+    share of arc length (half of each adjacent segment).
+
+    Returns a dict of plain floats: ``max`` and ``mean`` (arc-length weighted) of
+    distance / scl, ``frac_within_0.05``: the fraction of the counted length whose
+    distance is at most 0.05 scl, ``length`` (m) counted, ``samples`` counted.
+
+    Only the part on the mesh counts: an open curve may run past a trimmed mesh, so the
+    leading and trailing runs of sample points outside the mesh are dropped. Points
+    outside the mesh elsewhere (where a closed domain curve bulges past the mesh boundary,
+    say) are kept, so a boundary the mesh misses shows up as distance. With no sample on
+    the mesh the values are NaN.
+    """
+    if spacing is None:
+        spacing = _default_spacing(curve, size)
+    dense = _subdivide(curve, spacing)
+    if curve.closed:
+        loop = np.vstack([dense, dense[:1]])
+        seg = np.linalg.norm(np.diff(loop, axis=0), axis=1)
+        weight = 0.5 * (seg + np.roll(seg, 1))
+        keep = np.ones(len(dense), dtype=bool)
+    else:
+        seg = np.linalg.norm(np.diff(dense, axis=0), axis=1)
+        weight = 0.5 * (np.r_[0.0, seg] + np.r_[seg, 0.0])
+        inside = _inside_mesh(mesh, dense)
+        keep = np.zeros(len(dense), dtype=bool)
+        if inside.any():
+            first, last = np.flatnonzero(inside)[[0, -1]]
+            keep[first : last + 1] = True
+            # the ends of the kept run stand for half a segment on the mesh side only
+            weight = weight.copy()
+            if first > 0:
+                weight[first] = 0.5 * seg[first]
+            if last < len(dense) - 1:
+                weight[last] = 0.5 * seg[last - 1] if last > 0 else 0.0
+    pts, w = dense[keep], weight[keep]
+    if len(pts) == 0:
+        nan = float("nan")
+        return {"max": nan, "mean": nan, f"frac_within_{FIT_TOLERANCE}": nan, "length": 0.0, "samples": 0}
+    dist, _ = nearest_edge_distance(mesh, pts)
+    rel = dist / size.sample(pts)
+    total = float(np.sum(w))
+    return {
+        "max": float(np.max(rel)),
+        "mean": float(np.sum(rel * w) / total) if total > 0 else float(np.mean(rel)),
+        f"frac_within_{FIT_TOLERANCE}": float(np.sum(w[rel <= FIT_TOLERANCE]) / total) if total > 0 else float(np.mean(rel <= FIT_TOLERANCE)),
+        "length": total,
+        "samples": int(len(pts)),
+    }
+
+
+# ----------------------------------------------------------------------------- the report
+
+
+class QualityReport(dict):
+    """The quality report: a plain dict of JSON-serialisable values; ``str()`` is a table."""
+
+    def __str__(self) -> str:
+        rows: list[tuple[str, str]] = []
+
+        def fmt(v) -> str:
+            if isinstance(v, bool) or v is None:
+                return str(v)
+            if isinstance(v, int):
+                return f"{v:d}"
+            if isinstance(v, float):
+                return "nan" if math.isnan(v) else f"{v:.6g}"
+            return str(v)
+
+        def walk(prefix: str, value) -> None:
+            if isinstance(value, dict):
+                for k, v in value.items():
+                    walk(f"{prefix}{k}" if not prefix else f"{prefix}.{k}", v)
+            else:
+                rows.append((prefix, fmt(value)))
+
+        for key, value in self.items():
+            if key == "curves":
+                for name, d in value.items():
+                    walk(f"curve[{name}]", d)
+            else:
+                walk(key, value)
+        width = max((len(k) for k, _ in rows), default=0)
+        vwidth = max((len(v) for _, v in rows), default=0)
+        return "\n".join(f"{k:<{width}}  {v:>{vwidth}}" for k, v in rows)
+
+
+def _fit_energy(mesh: Mesh, curves: Sequence[Curve]):
+    """f3 of the mesh against the curves, or None where crossings/fit are unavailable."""
+    if not curves:
+        return 0.0
+    try:
+        from .crossings import curve_polygons
+        from .fit import fit_energy
+    except ImportError:
+        # TODO: f3 = fit.fit_energy(mesh.points, crossings.curve_polygons(mesh, curves))
+        # once crossings.py and fit.py exist.
+        return None
+    import jax.numpy as jnp
+
+    polygons = curve_polygons(mesh, list(curves))
+    return float(fit_energy(jnp.asarray(mesh.points), polygons))
+
+
+def _percentile(x: np.ndarray, p: float) -> float:
+    return float(np.percentile(x, p))
+
+
+def quality_report(
+    mesh: Mesh,
+    model: VelocityModel,
+    curves: Sequence[Curve] = (),
+    *,
+    size: SizeField | None = None,
+    scaleref: float | None = None,
+    spacing: float | None = None,
+) -> QualityReport:
+    """Quality and fit of a mesh, as a `QualityReport` (a dict; print it for a table). Host.
+
+    ``size`` is the target scl field; or give ``scaleref`` for ``size_field(model,
+    scaleref=scaleref)`` (eq. 5-1). ``model`` gives vp for the time step. ``spacing`` is
+    passed to `curve_distances`.
+
+    Keys (angles in degrees, distances in units of the local scl):
+
+    * ``counts``: ``points``, ``triangles``;
+    * ``angles``: ``min``, ``p1`` (1st percentile of all angles), ``max``;
+    * ``q`` (radius ratio 2 di / do): ``min``, ``p1``, ``mean``, ``frac_below_0.5``;
+    * ``di_over_scl`` (scl at the centroids): ``min``, ``p5``, ``p50``, ``p95``;
+    * ``f1``, ``f2`` (eqs. 5-5, 5-8), ``f3`` (eq. 5-15, None where unavailable);
+    * ``curves``: per curve name (``curve<i>`` when unnamed) the dict of `curve_distances`;
+    * ``time_step``: ``dt`` (s), ``C``, ``min_di_over_vp`` (s), ``dt_element`` (s).
+
+    The time step is an *estimate* for an explicit P1 (linear triangle) acoustic/elastic
+    solver with a lumped (diagonal) mass matrix and central differences (leapfrog) in
+    time, which is stable for dt <= 2 / sqrt(lambda_max(M^-1 K)). The global
+    lambda_max is at most the largest element one (Irons/Fried bound), and for a P1
+    triangle with lumped mass lambda_e = 3 vp^2 mu / (4 s^2), mu the largest eigenvalue
+    of the Gram matrix of the edge vectors, mu <= sum h^2 < (sum h)^2. With di = 4 s /
+    sum h this gives lambda_e < 12 vp^2 / di^2, i.e. the shape-independent bound
+
+        dt = C * min(di / vp),   C = 1 / sqrt(3) ~ 0.577,
+
+    safe for any triangle (vp at the centroids). ``dt_element`` = 2 / sqrt(max lambda_e)
+    from the exact element eigenvalues is less pessimistic (for equilateral triangles it
+    equals sqrt(2) di / vp). Both are sufficient, not sharp; a consistent mass matrix,
+    higher-order elements or another time scheme need a smaller dt, and vp should be the
+    fastest wave speed the solver sees.
+    """
+    if size is None:
+        if scaleref is None:
+            raise ValueError("give size=SizeField(...) or scaleref=... (metres, eq. 5-1)")
+        size = size_field(model, scaleref=scaleref)
+    elif scaleref is not None:
+        raise ValueError("give size or scaleref, not both")
+
+    tq = triangle_quality(mesh)
+    di, q, ang = tq["di"], tq["q"], tq["angles"]
+    scl = size.sample(tq["centroids"])
+    ratio = di / scl
+    f1 = float(np.sqrt(np.mean((ratio - 1.0) ** 2)))
+    f2 = float(np.sqrt(np.mean((1.0 - q) ** 2)))
+
+    vp = model.sample(tq["centroids"])
+    min_di_vp = float(np.min(di / vp))
+    # exact lumped-mass element eigenvalue: mu_max of sum_k e_k e_k^T (2 x 2)
+    c = mesh.points[mesh.triangles]
+    e = c[:, [1, 2, 0]] - c
+    sxx = np.sum(e[:, :, 0] ** 2, axis=1)
+    szz = np.sum(e[:, :, 1] ** 2, axis=1)
+    sxz = np.sum(e[:, :, 0] * e[:, :, 1], axis=1)
+    mu = 0.5 * (sxx + szz) + np.sqrt(0.25 * (sxx - szz) ** 2 + sxz**2)
+    lam = 3.0 * vp**2 * mu / (4.0 * tq["area"] ** 2)
+    dt_element = float(2.0 / np.sqrt(np.max(lam)))
+
+    names: dict[str, dict] = {}
+    for i, cv in enumerate(curves):
+        name = cv.name if cv.name is not None else f"curve{i}"
+        if name in names:
+            name = f"{name}#{i}"
+        names[name] = curve_distances(mesh, cv, size, spacing)
+
+    return QualityReport(
+        counts={"points": int(mesh.n_points), "triangles": int(mesh.n_triangles)},
+        angles={
+            "min": float(np.min(ang)),
+            "p1": _percentile(ang, 1),
+            "max": float(np.max(ang)),
+        },
+        q={
+            "min": float(np.min(q)),
+            "p1": _percentile(q, 1),
+            "mean": float(np.mean(q)),
+            "frac_below_0.5": float(np.mean(q < 0.5)),
+        },
+        di_over_scl={
+            "min": float(np.min(ratio)),
+            "p5": _percentile(ratio, 5),
+            "p50": _percentile(ratio, 50),
+            "p95": _percentile(ratio, 95),
+        },
+        f1=f1,
+        f2=f2,
+        f3=_fit_energy(mesh, curves),
+        curves=names,
+        time_step={
+            "dt": TIME_STEP_CONSTANT * min_di_vp,
+            "C": TIME_STEP_CONSTANT,
+            "min_di_over_vp": min_di_vp,
+            "dt_element": dt_element,
+        },
+    )
