@@ -1,0 +1,120 @@
+import meshio
+import numpy as np
+import pytest
+
+from meshopt_jax.io import read_mesh, write_mesh
+from meshopt_jax.mesh import Mesh
+
+
+def two_layer_mesh(n=6, side=600.0):
+    """Structured square split at mid depth: layer 0 above z = side/2, layer 1 below,
+    triangles in layer order; curve edges on the row z = side/2 and on the top side."""
+    x = np.linspace(0.0, side, n + 1)
+    X, Z = np.meshgrid(x, x)
+    pts = np.column_stack([X.ravel(), Z.ravel()])
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    tri = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
+    mesh = Mesh(pts, tri, orient=True)
+    cz = mesh.points[mesh.triangles].mean(axis=1)[:, 1]
+    order = np.argsort(cz > side / 2, kind="stable")
+    mesh = Mesh(mesh.points, mesh.triangles[order])
+    layer = (mesh.points[mesh.triangles].mean(axis=1)[:, 1] > side / 2).astype(np.int64)
+    mid = n // 2
+    edges = {
+        "interface": np.c_[idx[mid, :-1], idx[mid, 1:]],
+        "topography": np.c_[idx[0, :-1], idx[0, 1:]],
+    }
+    return mesh, layer, edges
+
+
+def check_same(path, mesh, layer, edges, exact_order=True):
+    back, lay, ce = read_mesh(path)
+    np.testing.assert_array_equal(back.points, mesh.points)
+    if exact_order:
+        np.testing.assert_array_equal(back.triangles, mesh.triangles)
+        np.testing.assert_array_equal(lay, layer)
+    else:
+        key = lambda t, l: sorted(zip(l.tolist(), map(tuple, t.tolist())))
+        assert key(back.triangles, lay) == key(mesh.triangles, layer)
+    assert list(ce) == list(edges)
+    for name in edges:
+        np.testing.assert_array_equal(ce[name], edges[name])
+
+
+@pytest.mark.parametrize("suffix, fmt", [(".msh", None), (".msh", "gmsh"), (".msh", "gmsh22"), (".vtu", None)])
+def test_round_trip(tmp_path, suffix, fmt):
+    mesh, layer, edges = two_layer_mesh()
+    path = tmp_path / f"m{suffix}"
+    write_mesh(path, mesh, layer=layer, curve_edges=edges, file_format=fmt)
+    check_same(path, mesh, layer, edges)
+
+
+def test_gmsh_physical_groups(tmp_path):
+    mesh, layer, edges = two_layer_mesh()
+    for fmt in ("gmsh22", "gmsh"):
+        path = tmp_path / f"{fmt}.msh"
+        write_mesh(path, mesh, layer=layer, curve_edges=edges, file_format=fmt)
+        assert open(path).readline().strip() == "$MeshFormat"
+        assert open(path).read().split("\n")[1].startswith("2.2" if fmt == "gmsh22" else "4.1")
+        m = meshio.read(path)
+        assert {k: v.tolist() for k, v in m.field_data.items()} == {
+            "layer_0": [1, 2], "layer_1": [2, 2], "interface": [3, 1], "topography": [4, 1]
+        }
+
+
+def test_gmsh41_groups_triangles_by_layer(tmp_path):
+    mesh, layer, edges = two_layer_mesh()
+    rng = np.random.default_rng(0)
+    perm = rng.permutation(mesh.n_triangles)  # interleave the layers
+    mixed = Mesh(mesh.points, mesh.triangles[perm])
+    path = tmp_path / "m.msh"
+    write_mesh(path, mixed, layer=layer[perm], curve_edges=edges, file_format="gmsh")
+    check_same(path, mixed, layer[perm], edges, exact_order=False)
+    write_mesh(path, mixed, layer=layer[perm], curve_edges=edges)  # 2.2 keeps the order
+    check_same(path, mixed, layer[perm], edges)
+
+
+def test_vtu_cell_data(tmp_path):
+    mesh, layer, edges = two_layer_mesh()
+    path = tmp_path / "m.vtu"
+    write_mesh(path, mesh, layer=layer, curve_edges=edges, cell_data={"vp": np.arange(mesh.n_triangles, dtype=float)})
+    m = meshio.read(path)
+    tri = [i for i, c in enumerate(m.cells) if c.type == "triangle"][0]
+    np.testing.assert_array_equal(m.cell_data["layer"][tri], layer)
+    assert np.all((m.cell_data["q"][tri] > 0) & (m.cell_data["q"][tri] <= 1))
+    np.testing.assert_array_equal(m.cell_data["vp"][tri], np.arange(mesh.n_triangles))
+
+
+def test_no_layer_is_one_group_and_plain_files_read(tmp_path):
+    mesh, _, _ = two_layer_mesh()
+    path = tmp_path / "m.msh"
+    write_mesh(path, mesh)
+    back, lay, ce = read_mesh(path)
+    np.testing.assert_array_equal(lay, np.zeros(mesh.n_triangles))
+    assert ce == {}
+    plain = tmp_path / "plain.vtu"
+    meshio.write(plain, mesh.to_meshio())
+    back, lay, ce = read_mesh(plain)
+    assert lay is None and ce == {}
+    np.testing.assert_array_equal(back.triangles, mesh.triangles)
+
+
+def test_xdmf_round_trip(tmp_path):
+    pytest.importorskip("h5py")
+    mesh, layer, edges = two_layer_mesh()
+    path = tmp_path / "m.xdmf"
+    write_mesh(path, mesh, layer=layer, curve_edges=edges)
+    back, lay, ce = read_mesh(path)
+    np.testing.assert_array_equal(back.triangles, mesh.triangles)
+    np.testing.assert_array_equal(lay, layer)
+
+
+def test_bad_input(tmp_path):
+    mesh, layer, edges = two_layer_mesh()
+    with pytest.raises(ValueError, match="unknown mesh file type"):
+        write_mesh(tmp_path / "m.stl", mesh)
+    with pytest.raises(ValueError, match="layer must be"):
+        write_mesh(tmp_path / "m.msh", mesh, layer=layer[:-1])
+    with pytest.raises(ValueError, match="vertex index outside"):
+        write_mesh(tmp_path / "m.msh", mesh, curve_edges={"x": [[0, 10**6]]})
