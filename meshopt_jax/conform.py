@@ -42,23 +42,45 @@ def _loop_points(curve: Curve) -> np.ndarray:
 def curve_chains(mesh: Mesh, curves: Sequence[Curve]) -> dict[str, np.ndarray]:
     """Per curve name, the ordered mesh vertices that represent it (host).
 
-    Built from the crossing search: for every crossing of the curve with a mesh edge, in
-    curve order, the nearer end of that edge; repeats and immediate back-steps removed.
+    From the crossing walk: for every event along the curve, in curve order, the mesh
+    vertex it passes through, or for an edge crossing the nearer end of that edge;
+    repeats and immediate back-steps removed. Curve points inside triangles add nothing.
     """
-    from .crossings import curve_crossings
+    from .crossings import NODE_CROSSING, NODE_VERTEX, find_crossings
 
+    cr = find_crossings(mesh, curves)
+    pts = mesh.points
     chains = {}
     for k, curve in enumerate(curves):
-        name = _curve_name(curve, k)
-        edge_i, edge_j, points = curve_crossings(mesh, curve)
-        if len(edge_i) == 0:
-            chains[name] = np.zeros(0, np.int64)
-            continue
-        di = np.linalg.norm(mesh.points[edge_i] - points, axis=1)
-        dj = np.linalg.norm(mesh.points[edge_j] - points, axis=1)
-        verts = np.where(di <= dj, edge_i, edge_j)
-        chains[name] = _clean_path(verts, curve.closed)
+        sel = np.flatnonzero((cr.curve == k) & ((cr.kind == NODE_CROSSING) | (cr.kind == NODE_VERTEX)))
+        kind, i, j = cr.kind[sel], cr.i[sel], cr.j[sel]
+        seg = cr.seg[sel]
+        a, b = cr.points[cr.seg_a[seg]], cr.points[cr.seg_b[seg]]
+        x = a + cr.lam[sel, None] * (b - a)
+        jj = np.where(kind == NODE_CROSSING, j, i)
+        nearer_i = np.linalg.norm(pts[i] - x, axis=1) <= np.linalg.norm(pts[jj] - x, axis=1)
+        verts = np.where((kind == NODE_VERTEX) | nearer_i, i, jj)
+        chains[_curve_name(curve, k)] = _shortcut(_clean_path(verts, curve.closed), mesh)
     return chains
+
+
+def _shortcut(chain: np.ndarray, mesh: Mesh) -> np.ndarray:
+    """Drop b from a-b-c where (a, b, c) is a mesh triangle: the chain then takes edge a-c.
+
+    Otherwise snapping would put all three corners of that triangle on the curve and
+    flatten it.
+    """
+    if len(chain) < 3:
+        return chain
+    tri_keys = set(map(tuple, np.sort(mesh.triangles, axis=1).tolist()))
+    out = [int(chain[0])]
+    for k in range(1, len(chain) - 1):
+        a, b, c = out[-1], int(chain[k]), int(chain[k + 1])
+        if a != c and tuple(sorted((a, b, c))) in tri_keys:
+            continue
+        out.append(b)
+    out.append(int(chain[-1]))
+    return np.asarray(out, dtype=np.int64)
 
 
 def _clean_path(verts: np.ndarray, closed: bool) -> np.ndarray:
@@ -135,13 +157,21 @@ def _intersections(p: np.ndarray, q: np.ndarray, tol: float = 1e-9) -> np.ndarra
 
 
 def snap_to_curves(
-    mesh: Mesh, curves: Sequence[Curve], chains: dict[str, np.ndarray], max_halvings: int = 12
-) -> tuple[np.ndarray, np.ndarray]:
-    """Move every chain vertex onto its curve; return ``(points (n, 2), snapped mask (n,))``.
+    mesh: Mesh,
+    curves: Sequence[Curve],
+    chains: dict[str, np.ndarray],
+    max_halvings: int = 12,
+    min_quality: float = 0.2,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Move every chain vertex onto its curve.
+
+    Returns ``(points (n, 2), snapped (n,), at_key (n,))``: the new positions, the vertices
+    that reached their curve, and those of them placed on a key point.
 
     A vertex near a curve corner, a curve end or a junction of two curves goes to that key
     point; the others to the closest point of their curve. Moves that would invert a
-    triangle are halved until none does (a vertex left off the curve stays unfixed).
+    triangle or bring its radius ratio below ``min_quality`` (where it was above) are
+    halved until none does; a vertex left off the curve stays unfixed.
     """
     pts = mesh.points.copy()
     target = np.full_like(pts, np.nan)
@@ -154,26 +184,87 @@ def snap_to_curves(
         target[chain[fresh]] = proj[fresh]
     keys = _key_points(curves)
     moving = np.flatnonzero(~np.isnan(target[:, 0]))
+    at_key = np.zeros(len(pts), bool)
     if len(keys) and len(moving):
         # Each key point takes the nearest chain vertex.
         d = np.linalg.norm(pts[moving][None, :, :] - keys[:, None, :], axis=2)
         nearest = moving[np.argmin(d, axis=1)]
         target[nearest] = keys
+        at_key[nearest] = True
     step = np.zeros_like(pts)
     step[moving] = target[moving] - pts[moving]
     frac = np.ones(len(pts))
     tri = mesh.triangles
+    floor = np.minimum(_radius_ratio_host(pts, tri), min_quality)
     for _ in range(max_halvings):
-        trial = pts + frac[:, None] * step
-        bad = signed_areas_host(trial, tri) <= 0
+        bad = _radius_ratio_host(pts + frac[:, None] * step, tri) < floor
         if not bad.any():
             break
         frac[np.unique(tri[bad])] *= 0.5
     else:
-        frac[np.unique(tri[signed_areas_host(pts + frac[:, None] * step, tri) <= 0])] = 0.0
+        frac[np.unique(tri[_radius_ratio_host(pts + frac[:, None] * step, tri) < floor])] = 0.0
     snapped = np.zeros(len(pts), bool)
     snapped[moving] = frac[moving] == 1.0
-    return pts + frac[:, None] * step, snapped
+    return pts + frac[:, None] * step, snapped, at_key & snapped
+
+
+def slide_parameters(
+    points: np.ndarray, curves: Sequence[Curve], chains: dict[str, np.ndarray], sliding: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Arc-length coordinates that let snapped vertices slide along their curves (host).
+
+    The curves' polylines are laid end to end on one arc-length axis (``knots``,
+    ``knot_xy``); vertex ``index[k]`` sits at ``s[k]`` and may move within ``[lo[k],
+    hi[k]]``, its own curve. A traced function maps s back to (x, z) by linear
+    interpolation, so the vertex stays exactly on the polyline while the optimiser moves it.
+    """
+    knots, knot_xy, index, s, lo, hi = [], [], [], [], [], []
+    offset = 0.0
+    taken = np.zeros(len(points), bool)
+    for k, curve in enumerate(curves):
+        loop = _loop_points(curve)
+        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))]
+        knots.append(offset + arc)
+        knot_xy.append(loop)
+        chain = chains.get(_curve_name(curve, k), np.zeros(0, np.int64))
+        mine = np.unique(chain[sliding[chain] & ~taken[chain]])
+        taken[mine] = True
+        if len(mine):
+            _, sv = _arc_position(points[mine], loop, arc)
+            index.append(mine)
+            s.append(offset + sv)
+            lo.append(np.full(len(mine), offset))
+            hi.append(np.full(len(mine), offset + arc[-1]))
+        offset += arc[-1] * 1.01 + 1.0  # a gap, so curves never share a knot value
+    cat = lambda parts, dt=float: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)
+    return {
+        "knots": cat(knots),
+        "knot_xy": np.vstack(knot_xy),
+        "index": cat(index, np.int64),
+        "s": cat(s),
+        "lo": cat(lo),
+        "hi": cat(hi),
+    }
+
+
+def _arc_position(points: np.ndarray, loop: np.ndarray, arc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points on the polyline and their arc-length positions (host)."""
+    a, b = loop[:-1], loop[1:]
+    ab = b - a
+    ll = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+    t = np.clip(np.sum((points[:, None, :] - a) * ab, axis=2) / ll, 0.0, 1.0)
+    c = a + t[..., None] * ab
+    k = np.argmin(np.linalg.norm(points[:, None, :] - c, axis=2), axis=1)
+    rows = np.arange(len(points))
+    return c[rows, k], arc[k] + t[rows, k] * np.sqrt(ll[k])
+
+
+def _radius_ratio_host(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """q = 16 s |s| / (P h1 h2 h3) on the host (negative for inverted triangles)."""
+    p = points[triangles]
+    h = np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2)
+    s = signed_areas_host(points, triangles)
+    return 16.0 * s * np.abs(s) / np.maximum(h.sum(1) * h.prod(1), 1e-300)
 
 
 def layers(mesh: Mesh, chains: dict[str, np.ndarray]) -> np.ndarray:

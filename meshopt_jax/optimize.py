@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import conform, crossings, energies, fit, geometry, sizing
+from . import conform, crossings, energies, fit, flips, geometry, quality, sizing
 from .curves import Curve
 from .mesh import Mesh, signed_areas_host
 from .solvers import TRACE_COUNT, SolveOutcome, SolverOptions, solve
@@ -28,7 +28,11 @@ __all__ = ["MeshResult", "optimize", "mesh_model", "DEFAULT_WEIGHTS"]
 
 DEFAULT_WEIGHTS = (1.0, 15.0, 1.0)
 
-ProgressFn = Callable[[str, dict], None]
+# Inner-solve outcomes after which the mesh is still a good start for the next stage.
+_USABLE = ("successful", "max_steps_reached", "nonlinear_max_steps_reached")
+
+ProgressFn = Callable[[str, int, int, dict], None]
+"""``progress(stage, i, n, info)``: step i of n of a stage, with its figures (as initial.py)."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -76,19 +80,40 @@ class _Modes:
     gradient: str  # "exact" | "thesis": f3's crossing points (fit.fit_energy)
     size_gradient: str  # "exact" | "thesis": scl at the centroid (sizing.sample_scl)
     with_fit: bool
+    sliding: bool  # y = (points, s): some vertices move along curves by arc length s
 
 
-@functools.lru_cache(maxsize=16)
+def _positions(y, frame, sliding: bool):
+    """Scaled vertex positions from the variables (traced).
+
+    Fixed vertices keep their start position (the thesis's mask on the gradient, 5-3);
+    sliding vertices sit on the curve polylines at arc length s.
+    """
+    y_start, fixed, slide = frame
+    if not sliding:
+        return jnp.where(fixed[:, None], y_start, y)
+    xy, s = y
+    points = jnp.where(fixed[:, None], y_start, xy)
+    s = jnp.clip(s, slide["lo"], slide["hi"])
+    on_curve = jnp.stack(
+        [jnp.interp(s, slide["knots"], slide["knot_xy"][:, 0]), jnp.interp(s, slide["knots"], slide["knot_xy"][:, 1])],
+        axis=1,
+    )
+    return points.at[slide["index"]].set(on_curve)
+
+
+@functools.lru_cache(maxsize=32)
 def _energy_parts(modes: _Modes):
-    """``parts(points, args) -> (total, f1, f2, f3)`` for one set of modes (traced).
+    """``parts(y, args) -> (total, f1, f2, f3)`` for one set of modes (traced).
 
-    ``points`` are scaled (metres / scale); args = (triangles, grid, origin, spacing,
-    scale, weights, polygons). The same function object is returned for the same modes,
-    so the compiled solve is reused.
+    Coordinates are scaled (metres / scale); args = (frame, triangles, grid, origin,
+    spacing, scale, weights, polygons). The same function object is returned for the
+    same modes, so the compiled solve is reused.
     """
 
-    def parts(points, args):
-        triangles, grid, origin, spacing, scale, weights, polygons = args
+    def parts(y, args):
+        frame, triangles, grid, origin, spacing, scale, weights, polygons = args
+        points = _positions(y, frame, modes.sliding)
         di, q = geometry.inscribed_diameter_and_ratio(points, triangles)
         centre = geometry.centroids(geometry.corners(points, triangles))
         scl = sizing.sample_scl(grid, origin, spacing, centre * scale, modes.size_gradient) / scale
@@ -108,14 +133,15 @@ def _energy_parts(modes: _Modes):
 # ----------------------------------------------------------------------------- host driver
 
 
-def _reporter(progress) -> ProgressFn:
+def _reporter(progress) -> Callable[[str, dict], None]:
+    """``report(stage, info)`` from None, a logger or a ``progress(stage, i, n, info)`` callback."""
     if progress is None:
         return lambda stage, info: None
     if isinstance(progress, logging.Logger):
         return lambda stage, info: progress.info(
             "%s: %s", stage, ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in info.items())
         )
-    return progress
+    return lambda stage, info: progress(stage, info.get("round", 0), info.get("rounds", 1), info)
 
 
 def _check_inputs(model, curves: Sequence[Curve], weights) -> tuple[Curve, list[Curve]]:
@@ -138,7 +164,7 @@ class _Run:
     """State shared by the stages of one optimisation (host)."""
 
     def __init__(self, mesh: Mesh, size: sizing.SizeField, weights, options, modes, report):
-        self.triangles = jnp.asarray(mesh.triangles)
+        self.tri = np.asarray(mesh.triangles)  # current connectivity; edge flips change it
         self.scale = float(np.median(size.sample(mesh.points)))
         self.grid, self.origin, self.spacing = size.jax_arrays()
         self.weights = weights
@@ -147,11 +173,22 @@ class _Run:
         self.report = report
         self.history: list[dict] = []
         self.compiles_at_start = TRACE_COUNT["energy"]
-        self.mesh = mesh
+        self.flips = 0
+        self.flip_criterion = "quality"
 
-    def args(self, weights, polygons):
+    def mesh(self, y: np.ndarray) -> Mesh:
+        return Mesh(y * self.scale, self.tri)
+
+    def flip(self, y: np.ndarray, protected=None) -> None:
+        """Quality-improving edge flips of the current mesh, curve edges protected."""
+        mesh, n = flips.flip_edges(self.mesh(y), protected, criterion=self.flip_criterion)
+        self.tri = np.asarray(mesh.triangles)
+        self.flips += n
+
+    def args(self, frame, weights, polygons):
         return (
-            self.triangles,
+            frame,
+            jnp.asarray(self.tri),
             self.grid,
             self.origin,
             self.spacing,
@@ -160,10 +197,16 @@ class _Run:
             polygons,
         )
 
-    def run(self, stage: str, rnd: int, y: np.ndarray, fixed: np.ndarray, weights, polygons) -> SolveOutcome:
-        modes = _Modes(self.gradient, self.size_gradient, polygons is not None)
-        out = solve(_energy_parts(modes), y, fixed, self.args(weights, polygons), self.options)
-        if not _valid(out.y, self.mesh.triangles):
+    def run(self, stage: str, rnd: int, y: np.ndarray, fixed: np.ndarray, weights, polygons, slide=None) -> SolveOutcome:
+        """One inner solve from scaled points ``y``; returns the outcome with ``y`` as points."""
+        modes = _Modes(self.gradient, self.size_gradient, polygons is not None, slide is not None)
+        frame = (jnp.asarray(y), jnp.asarray(fixed), None if slide is None else {k: jnp.asarray(v) for k, v in slide.items() if k != "s"})
+        y0 = y if slide is None else (y, slide["s"])
+        args = self.args(frame, weights, polygons)
+        out = solve(_energy_parts(modes), y0, args, self.options)
+        points = np.asarray(_jit_positions(modes.sliding)(out.y, frame))
+        out = dataclasses.replace(out, y=points)
+        if not _valid(out.y, self.tri):
             # The guard should make this impossible; never hand back a tangled mesh.
             out = dataclasses.replace(out, y=y, result="invalid_mesh_rejected")
         vals = np.array(out.values) if out.values else np.zeros((0, 4))
@@ -179,6 +222,7 @@ class _Run:
             "result": out.result,
             "wall_s": out.wall_s,
             "compilations": TRACE_COUNT["energy"] - self.compiles_at_start,
+            "flips": self.flips,
             "weights": [float(w) for w in weights],
         }
         self.history.append(record)
@@ -191,14 +235,35 @@ class _Run:
         return out
 
     def energy_values(self, y: np.ndarray, weights, polygons) -> tuple[float, float, float, float]:
-        modes = _Modes(self.gradient, self.size_gradient, polygons is not None)
-        vals = _jit_parts(modes)(jnp.asarray(y), self.args(weights, polygons))
+        """(total, f1, f2, f3) at scaled points ``y`` (nothing fixed)."""
+        modes = _Modes(self.gradient, self.size_gradient, polygons is not None, False)
+        frame = (jnp.asarray(y), jnp.zeros(len(y), bool), None)
+        vals = _jit_parts(modes)(jnp.asarray(y), self.args(frame, weights, polygons))
         return tuple(float(v) for v in vals)
+
+
+@functools.lru_cache(maxsize=4)
+def _jit_positions(sliding: bool):
+    return jax.jit(lambda y, frame: _positions(y, frame, sliding))
 
 
 @functools.lru_cache(maxsize=16)
 def _jit_parts(modes: _Modes):
     return jax.jit(_energy_parts(modes))
+
+
+def _scaled(polys: crossings.Polygons, factor: float) -> crossings.Polygons:
+    """The polygons with their fixed coordinates (curve points) in solver units."""
+    return dataclasses.replace(polys, a=np.asarray(polys.a) * factor, b=np.asarray(polys.b) * factor)
+
+
+def _scaled_curve(curve: Curve, scale: float) -> Curve:
+    return Curve(curve.points / scale, closed=curve.closed, name=curve.name)
+
+
+def _all_chain_edges(chains: dict[str, np.ndarray]) -> np.ndarray:
+    edges = [conform.chain_edges(c) for c in chains.values()]
+    return np.vstack(edges) if edges else np.zeros((0, 2), np.int64)
 
 
 def _corner_mask(points: np.ndarray) -> np.ndarray:
@@ -233,6 +298,7 @@ def optimize(
     rtol: float = 1e-8,
     atol: float = 1e-5,
     fixed: np.ndarray | None = None,
+    polish_rounds: int = 3,
     progress=None,
 ) -> MeshResult:
     """Optimise any starting mesh covering the domain: the two stages, snap, trim, layers.
@@ -277,49 +343,57 @@ def optimize(
         fixed1 = mesh.boundary_vertices()
     out = run.run("stage1", 0, y, np.asarray(fixed1, bool), (w1, w2, 0.0), None)
     y = out.y
-    if out.result not in ("successful", "max_steps_reached"):
+    if out.result not in _USABLE:
         status = f"stage1: {out.result}"
+    run.flip(y)
 
     # Stage 2 (figures 5-8, 5-9): all three terms, only the corners fixed.
     fixed2 = _corner_mask(mesh.points)
     w3n = None
     signature = None
     f3_prev = np.inf
-    polys = None
     if w3 > 0 and curves:
         for rnd in range(max_rounds):
-            polys = crossings.curve_polygons(Mesh(y * scale, mesh.triangles), curves)
-            polys_scaled = polys.scaled(1.0 / scale)
+            polys = crossings.curve_polygons(run.mesh(y), curves)
             sig = polys.signature()
             if sig == signature:
                 break
             signature = sig
-            f3_now = run.energy_values(y, (w1, w2, 1.0), polys_scaled)[3]
+            polys = _scaled(polys, 1.0 / scale)
             if w3n is None:
-                w3n = fit.normalised_weight(w3, f3_now, w3_offset)
-            out = run.run("stage2", rnd, y, fixed2, (w1, w2, w3n), polys_scaled)
-            y_new = out.y
-            f3_new = run.energy_values(y_new, (w1, w2, 1.0), polys_scaled)[3]
-            y = y_new
-            if out.result not in ("successful", "max_steps_reached"):
+                w3n = fit.normalised_weight(w3, run.energy_values(y, (w1, w2, 1.0), polys)[3], w3_offset)
+            out = run.run("stage2", rnd, y, fixed2, (w1, w2, w3n), polys)
+            y = out.y
+            f3_new = run.energy_values(y, (w1, w2, 1.0), polys)[3]
+            if out.result not in _USABLE:
                 status = f"stage2 round {rnd}: {out.result}"
                 break
+            run.flip(y, _all_chain_edges(conform.curve_chains(run.mesh(y), curves)))
             if f3_new >= 0.999 * f3_prev:
                 break
             f3_prev = f3_new
 
-    points = y * scale
-    mesh_opt = Mesh(points, mesh.triangles)
+    mesh_opt = run.mesh(y)
     fit_before = None
     if curves:
         chains = conform.curve_chains(mesh_opt, curves)
-        fit_before = conform.max_curve_distance(mesh_opt, curves, chains)
+        fit_before = max(quality.curve_distances(mesh_opt, c, size)["max"] for c in curves)
         if snap:
-            points, snapped = conform.snap_to_curves(mesh_opt, curves, chains)
-            fixed3 = snapped | fixed2
-            out = run.run("snap", 0, points / scale, fixed3, (w1, w2, 0.0), None)
-            points = out.y * scale
-            mesh_opt = Mesh(points, mesh.triangles)
+            points, snapped, at_key = conform.snap_to_curves(mesh_opt, curves, chains)
+            run.flip(points / scale, _all_chain_edges(chains))
+            # Snapped vertices slide along their curves; corners and junctions stay put.
+            scaled_curves = [_scaled_curve(c, scale) for c in curves]
+            slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
+            fixed3 = fixed2 | at_key | (snapped & ~np.isin(np.arange(len(points)), slide["index"]))
+            for k in range(polish_rounds):
+                slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
+                out = run.run("snap", k, points / scale, fixed3, (w1, w2, 0.0), None, slide=slide)
+                points = out.y * scale
+                before = run.flips
+                run.flip(out.y, _all_chain_edges(chains))
+                if run.flips == before:
+                    break
+            mesh_opt = run.mesh(points / scale)
             chains = conform.curve_chains(mesh_opt, curves)
         layer_full = conform.layers(mesh_opt, chains)
     else:

@@ -1,9 +1,8 @@
 """One inner minimisation of a jitted energy with optimistix (LBFGS or BFGS).
 
-The solve runs in scaled coordinates (metres divided by a length, the median target size)
-so that optimistix's first unit step along -g cannot tangle the mesh and its y-tolerance
-means "fraction of an element". Vertices marked fixed are held by a mask: the energy
-sees ``where(fixed, y_start, y)``, so their gradient is exactly zero (thesis 5-3).
+The caller's energy works in scaled coordinates (metres divided by a length, the median
+target size) so that optimistix's first unit step along -g cannot tangle the mesh and its
+y-tolerance means "fraction of an element". ``y`` may be any pytree of arrays.
 """
 
 from __future__ import annotations
@@ -18,7 +17,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from jaxtyping import Array, Bool, Float
 
 __all__ = ["SolverOptions", "make_solver", "solve", "SolveOutcome", "BFGS_MAX_VARIABLES"]
 
@@ -78,8 +76,8 @@ class SolveOutcome:
         return len(self.values)
 
 
-EnergyParts = Callable[[Float[Array, "n 2"], object], tuple]
-"""``parts(points, args) -> (total, f1, f2, f3)``: a pure JAX function of scaled points."""
+EnergyParts = Callable[[object, object], tuple]
+"""``parts(y, args) -> (total, f1, f2, f3)``: a pure JAX function of the variables."""
 
 # Counts traces of the energy, i.e. compilations of a solve (read by the optimiser's history).
 TRACE_COUNT = {"energy": 0}
@@ -91,22 +89,13 @@ def _compiled_solve(parts: EnergyParts, options: SolverOptions):
 
     def energy(y, args):
         TRACE_COUNT["energy"] += 1
-        y_start, fixed, energy_args = args
-        points = jnp.where(fixed[:, None], y_start, y)
-        total, f1, f2, f3 = parts(points, energy_args)
+        total, f1, f2, f3 = parts(y, args)
         jax.debug.callback(_record, total, f1, f2, f3)
         return total
 
     @eqx.filter_jit
-    def run(y0, fixed, energy_args):
-        sol = optx.minimise(
-            energy,
-            solver,
-            y0,
-            (y0, fixed, energy_args),
-            max_steps=options.max_steps,
-            throw=False,
-        )
+    def run(y0, energy_args):
+        sol = optx.minimise(energy, solver, y0, energy_args, max_steps=options.max_steps, throw=False)
         return sol.value, sol.stats["num_steps"], sol.result
 
     return run
@@ -119,29 +108,23 @@ def _record(total, f1, f2, f3) -> None:
     _RECORDS.append((float(total), float(f1), float(f2), float(f3)))
 
 
-def solve(
-    parts: EnergyParts,
-    y0: Float[np.ndarray, "n 2"],
-    fixed: Bool[np.ndarray, " n"],
-    energy_args,
-    options: SolverOptions,
-) -> SolveOutcome:
-    """Minimise ``parts(...)[0]`` from ``y0`` with the fixed vertices held (host driver).
+def solve(parts: EnergyParts, y0, energy_args, options: SolverOptions) -> SolveOutcome:
+    """Minimise ``parts(y, energy_args)[0]`` from ``y0`` (host driver).
 
     ``parts`` must be the same Python object across calls for the compiled solve to be
-    reused; the arrays in ``energy_args`` may change as long as their shapes do not.
+    reused; the arrays in ``y0`` and ``energy_args`` may change as long as their shapes
+    do not.
     """
-    check_solver_size(options, 2 * int(np.sum(~np.asarray(fixed))))
+    check_solver_size(options, sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(y0)))
     run = _compiled_solve(parts, options)
     _RECORDS.clear()
     t0 = time.perf_counter()
-    y, steps, result = run(jnp.asarray(y0), jnp.asarray(fixed), energy_args)
-    y = np.asarray(jax.block_until_ready(y))
+    y, steps, result = run(jax.tree_util.tree_map(jnp.asarray, y0), energy_args)
+    y = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(y))
     wall = time.perf_counter() - t0
     values = list(_RECORDS)
     _RECORDS.clear()
-    message = _result_name(result)
-    return SolveOutcome(y=np.where(np.asarray(fixed)[:, None], y0, y), steps=int(steps), result=message, wall_s=wall, values=values)
+    return SolveOutcome(y=y, steps=int(steps), result=_result_name(result), wall_s=wall, values=values)
 
 
 def _result_name(result) -> str:

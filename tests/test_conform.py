@@ -64,7 +64,7 @@ def test_snap_moves_chain_vertices_onto_the_curve_without_inverting():
         zc = np.interp(mesh.points[col, 0], curve.points[:, 0], curve.points[:, 1])
         cols.append(col[np.argmin(np.abs(mesh.points[col, 1] - zc))])
     chain = np.array(cols)
-    pts, snapped = conform.snap_to_curves(mesh, [curve], {"h": chain})
+    pts, snapped, at_key = conform.snap_to_curves(mesh, [curve], {"h": chain})
     _, d = conform.closest_on_polyline(pts[chain[snapped[chain]]], curve.points)
     assert snapped[chain].mean() > 0.8
     assert d.max() < 1e-9
@@ -74,3 +74,19 @@ def test_snap_moves_chain_vertices_onto_the_curve_without_inverting():
     # The curve's end points are key points: the end vertices land on them exactly.
     np.testing.assert_allclose(pts[chain[0]], curve.points[0], atol=1e-12)
     np.testing.assert_allclose(pts[chain[-1]], curve.points[-1], atol=1e-12)
+    assert at_key[chain[0]] and at_key[chain[-1]] and at_key.sum() == 2
+
+
+def test_slide_parameters_map_back_to_the_snapped_positions():
+    curve_a = Curve(np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]), name="a")
+    curve_b = Curve(np.array([[0.0, 5.0], [5.0, 5.0], [5.0, 0.0]]), closed=True, name="b")
+    pts = np.array([[3.0, 0.0], [10.0, 4.0], [5.0, 3.0], [2.5, 2.5], [99.0, 99.0]])
+    chains = {"a": np.array([0, 1]), "b": np.array([2, 3, 2])}
+    sliding = np.array([True, True, True, True, False])
+    sp = conform.slide_parameters(pts, [curve_a, curve_b], chains, sliding)
+    assert sp["index"].tolist() == [0, 1, 2, 3]
+    back = np.c_[np.interp(sp["s"], sp["knots"], sp["knot_xy"][:, 0]), np.interp(sp["s"], sp["knots"], sp["knot_xy"][:, 1])]
+    np.testing.assert_allclose(back, pts[:4], atol=1e-12)
+    np.testing.assert_allclose(sp["s"][:2], [3.0, 14.0])
+    assert (sp["lo"] <= sp["s"]).all() and (sp["s"] <= sp["hi"]).all()
+    assert sp["hi"][0] == 20.0 and sp["lo"][2] > 20.0
