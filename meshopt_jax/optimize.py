@@ -175,6 +175,7 @@ class _Run:
         self.compiles_at_start = TRACE_COUNT["energy"]
         self.flips = 0
         self.flip_criterion = "quality"
+        self.keep_meshes = False
 
     def mesh(self, y: np.ndarray) -> Mesh:
         return Mesh(y * self.scale, self.tri)
@@ -225,6 +226,9 @@ class _Run:
             "flips": self.flips,
             "weights": [float(w) for w in weights],
         }
+        if self.keep_meshes:
+            record["points"] = out.y * self.scale
+            record["triangles"] = self.tri.copy()
         self.history.append(record)
         last = vals[np.isfinite(vals[:, 0])][-1] if len(vals) else [np.nan] * 4
         self.report(
@@ -299,6 +303,7 @@ def optimize(
     atol: float = 1e-5,
     fixed: np.ndarray | None = None,
     polish_rounds: int = 3,
+    keep_meshes: bool = False,
     progress=None,
 ) -> MeshResult:
     """Optimise any starting mesh covering the domain: the two stages, snap, trim, layers.
@@ -318,6 +323,9 @@ def optimize(
         snap: move the vertices along each curve onto it, then re-solve f1 + f2 with them
             fixed (conforming output). ``False`` returns the thesis's result as it is.
         fixed: stage 1's fixed vertices; default ``mesh.fixed`` or the mesh boundary.
+        polish_rounds: at most this many (solve, edge flips) rounds after snapping.
+        keep_meshes: store ``points`` and ``triangles`` (metres) after each inner solve in
+            the history, for plots and gradient comparisons along the run.
         progress: None (quiet), a ``logging.Logger`` or ``callback(stage, info)``.
     """
     if gradient not in ("exact", "thesis"):
@@ -333,6 +341,7 @@ def optimize(
     report = _reporter(progress)
     w1, w2, w3 = (float(w) for w in weights)
     run = _Run(mesh, size, (w1, w2, w3), options, (gradient, size_gradient), report)
+    run.keep_meshes = keep_meshes
     scale = run.scale
     y = mesh.points / scale
     status = "ok"
