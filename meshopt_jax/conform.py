@@ -46,37 +46,55 @@ def curve_chains(mesh: Mesh, curves: Sequence[Curve]) -> dict[str, np.ndarray]:
     vertex it passes through, or for an edge crossing the nearer end of that edge;
     repeats and immediate back-steps removed. Curve points inside triangles add nothing.
     """
-    from .crossings import NODE_CROSSING, NODE_VERTEX, find_crossings
+    from .crossings import NODE_CROSSING, NODE_POINT, NODE_VERTEX, find_crossings
 
     cr = find_crossings(mesh, curves)
     pts = mesh.points
     chains = {}
+    # A curve point that sits exactly on a mesh vertex stands for that vertex.
+    point_vertex = np.full(len(cr.kind), -1)
+    is_point = np.flatnonzero(cr.kind == NODE_POINT)
+    if len(is_point):
+        cand = cr.cands[is_point]
+        q = cr.points[cr.i[is_point]]
+        d = np.where(cand >= 0, np.linalg.norm(pts[np.maximum(cand, 0)] - q[:, None], axis=2), np.inf)
+        best = np.argmin(d, axis=1)
+        tol = 1e-12 * float(np.ptp(pts, axis=0).max())
+        hit = d[np.arange(len(best)), best] <= tol
+        point_vertex[is_point[hit]] = cand[hit, best[hit]]
     for k, curve in enumerate(curves):
-        sel = np.flatnonzero((cr.curve == k) & ((cr.kind == NODE_CROSSING) | (cr.kind == NODE_VERTEX)))
+        usable = (cr.kind == NODE_CROSSING) | (cr.kind == NODE_VERTEX) | (point_vertex >= 0)
+        sel = np.flatnonzero((cr.curve == k) & usable)
         kind, i, j = cr.kind[sel], cr.i[sel], cr.j[sel]
+        i = np.where(kind == NODE_POINT, point_vertex[sel], i)
         seg = cr.seg[sel]
         a, b = cr.points[cr.seg_a[seg]], cr.points[cr.seg_b[seg]]
         x = a + cr.lam[sel, None] * (b - a)
         jj = np.where(kind == NODE_CROSSING, j, i)
         nearer_i = np.linalg.norm(pts[i] - x, axis=1) <= np.linalg.norm(pts[jj] - x, axis=1)
-        verts = np.where((kind == NODE_VERTEX) | nearer_i, i, jj)
-        chains[_curve_name(curve, k)] = _shortcut(_clean_path(verts, curve.closed), mesh)
+        verts = np.where((kind != NODE_CROSSING) | nearer_i, i, jj)
+        chains[_curve_name(curve, k)] = _shortcut(_clean_path(verts, curve.closed), mesh, curve)
     return chains
 
 
-def _shortcut(chain: np.ndarray, mesh: Mesh) -> np.ndarray:
-    """Drop b from a-b-c where (a, b, c) is a mesh triangle: the chain then takes edge a-c.
+def _shortcut(chain: np.ndarray, mesh: Mesh, curve: Curve) -> np.ndarray:
+    """Drop b from a-b-c where (a, b, c) is a mesh triangle and the curve passes closer to
+    the midpoint of edge a-c than to b: the chain then takes edge a-c.
 
     Otherwise snapping would put all three corners of that triangle on the curve and
-    flatten it.
+    flatten it. A b on the curve (a corner of it, say) is kept.
     """
     if len(chain) < 3:
         return chain
     tri_keys = set(map(tuple, np.sort(mesh.triangles, axis=1).tolist()))
+    loop = _loop_points(curve)
+    _, d_vertex = closest_on_polyline(mesh.points[chain], loop)
+    mids = 0.5 * (mesh.points[chain[:-2]] + mesh.points[chain[2:]])
+    _, d_mid = closest_on_polyline(mids, loop)
     out = [int(chain[0])]
     for k in range(1, len(chain) - 1):
         a, b, c = out[-1], int(chain[k]), int(chain[k + 1])
-        if a != c and tuple(sorted((a, b, c))) in tri_keys:
+        if a != c and tuple(sorted((a, b, c))) in tri_keys and d_vertex[k] > d_mid[k - 1]:
             continue
         out.append(b)
     out.append(int(chain[-1]))

@@ -402,7 +402,8 @@ class _Walk:
         frm = self.region[c]
         if frm == _UNSET:
             self.t_start[c] = to
-        elif frm != to:
+        elif frm != to or (kind != NODE_CROSSING and to == ON_EDGE):
+            # Vertices and curve points passed along an edge run are kept too: they trace the curve's mesh path.
             self.slow.append((c, self.step[c], kind, i, j, lam, frm, to))
             self.step[c] += 1
         self.region[c] = to
@@ -641,7 +642,8 @@ def _find(topo: _Topo, curves) -> Crossings:
             prev[first_seg[ci]] = -1
     has_prev = prev >= 0
     cur = np.flatnonzero(has_prev)
-    mism = cur[walk.t_end[prev[cur]] != walk.t_start[cur]]
+    # (also between two runs along edges: the joint is a node of the curve's mesh path)
+    mism = cur[(walk.t_end[prev[cur]] != walk.t_start[cur]) | (walk.t_start[cur] == ON_EDGE)]
     add(mism, np.full(len(mism), -1), np.full(len(mism), NODE_POINT), seg_a[mism], np.zeros(len(mism)),
         walk.t_end[prev[mism]], walk.t_start[mism])
     for ci in np.flatnonzero(~closed):

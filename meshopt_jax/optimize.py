@@ -396,7 +396,13 @@ def optimize(
             fixed3 = fixed2 | at_key | (snapped & ~np.isin(np.arange(len(points)), slide["index"]))
             for k in range(polish_rounds):
                 slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
-                out = run.run("snap", k, points / scale, fixed3, (w1, w2, 0.0), None, slide=slide)
+                # f3 now measures the chord areas between the curve and its chain edges.
+                polys, w3p = None, 0.0
+                if w3 > 0:
+                    polys = _scaled(crossings.curve_polygons(run.mesh(points / scale), curves), 1.0 / scale)
+                    # Normalised afresh (eqs. 5-19, 5-20): the chord areas are far smaller than stage 2's f3.
+                    w3p = fit.normalised_weight(w3, run.energy_values(points / scale, (w1, w2, 1.0), polys)[3], w3_offset)
+                out = run.run("snap", k, points / scale, fixed3, (w1, w2, w3p), polys, slide=slide)
                 points = out.y * scale
                 before = run.flips
                 run.flip(out.y, _all_chain_edges(chains))

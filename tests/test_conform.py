@@ -90,3 +90,24 @@ def test_slide_parameters_map_back_to_the_snapped_positions():
     np.testing.assert_allclose(sp["s"][:2], [3.0, 14.0])
     assert (sp["lo"] <= sp["s"]).all() and (sp["s"] <= sp["hi"]).all()
     assert sp["hi"][0] == 20.0 and sp["lo"][2] > 20.0
+
+
+def test_chain_of_a_curve_along_grid_edges_is_the_vertex_path():
+    mesh = _grid_mesh(n=5, size=4.0)  # unit grid 0..4
+    curve = Curve(np.array([[-1.0, 2.0], [3.0, 2.0], [3.0, 1.0]]), name="c")
+    chain = conform.curve_chains(mesh, [curve])["c"]
+    assert mesh.points[chain].tolist() == [[0.0, 2.0], [1.0, 2.0], [2.0, 2.0], [3.0, 2.0], [3.0, 1.0]]
+
+
+def test_chain_follows_a_curve_across_triangles_through_adjacent_vertices():
+    mesh = _grid_mesh(n=11, size=100.0, jitter=2.0, seed=3)
+    curve = Curve(np.c_[np.linspace(-5, 105, 60), 47.0 + 3 * np.sin(np.linspace(0, 5, 60))], name="w")
+    chain = conform.curve_chains(mesh, [curve])["w"]
+    edges = set(map(tuple, mesh.edges().tolist()))
+    pairs = conform.chain_edges(chain)
+    assert all(tuple(sorted(p)) in edges for p in pairs.tolist())
+    # The chain runs left to right and stays within one cell of the curve.
+    x = mesh.points[chain, 0]
+    assert x[0] == 0.0 and x[-1] == 100.0
+    _, d = conform.closest_on_polyline(mesh.points[chain], curve.points)
+    assert d.max() < 10.0

@@ -109,6 +109,12 @@ def test_curve_on_edges_gives_zero():
     P = curve_polygons(mesh, curve)
     assert P.n_used_polygons == 0
     assert np.all(_areas(mesh.points, P) == 0)
+    # Every vertex passed along the edges is an event, in curve order (the corner at
+    # (3, 2) is a curve point).
+    cr = find_crossings(mesh, curve)
+    on = cr.kind == NODE_VERTEX
+    path = mesh.points[cr.i[on]]
+    assert path[:3].tolist() == [[0.0, 2.0], [1.0, 2.0], [2.0, 2.0]]
 
 
 def test_curve_on_edges_then_into_triangles():
@@ -119,7 +125,7 @@ def test_curve_on_edges_then_into_triangles():
     L = _curve_length_in_polygons(mesh.points, P)
     np.testing.assert_allclose(L, np.hypot(1.5, 0.5), rtol=1e-12)
     # leaves the edge at the curve point on vertex (2, 2): a fixed-point node, from "along an edge"
-    e = np.flatnonzero(cr.frm == -2)
+    e = np.flatnonzero((cr.frm == -2) & (cr.to != -2))
     assert len(e) == 1 and cr.kind[e[0]] == NODE_POINT and cr.i[e[0]] == 1 and cr.to[e[0]] >= 0
 
 
