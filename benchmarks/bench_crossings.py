@@ -42,7 +42,7 @@ def wavy_curve(n_waves: float, spacing: float) -> np.ndarray:
     return np.c_[np.interp(t, s, x), np.interp(t, s, z)]
 
 
-def main(quick: bool = False) -> None:
+def main(quick: bool = False, write: bool = True) -> str:
     k = 250 if quick else 450
     mesh = lattice_mesh(k)
     h = 1000 / (k - 1)
@@ -125,10 +125,14 @@ def main(quick: bool = False) -> None:
     lines += ["", "Target: 1e5 crossings searched in under 1 s."]
     body = "\n".join(lines)
     print(body)
-    write_section("Crossing search and f3", body)
+    if write:
+        write_section("Crossing search and f3", body)
+    return body
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    main(ap.parse_args().quick)
+    ap.add_argument("--no-write", action="store_true")
+    a = ap.parse_args()
+    main(a.quick, not a.no_write)

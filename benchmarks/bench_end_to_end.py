@@ -1,0 +1,230 @@
+"""End to end on model2 at about 1e4, 1e5, 1e6 triangles: mesh_model against Gmsh, with peak memory.
+
+Each mesh is made in a fresh subprocess (``--worker``) so that peak memory (getrusage
+maxrss) and compile caches do not mix. Gmsh (PyPI ``gmsh``, optional) meshes the same
+domain with the same size field (mesh size = edge length = sqrt(3) scl, through a
+background PostView field on the size grid) with the three interfaces embedded (OCC
+fragments, so the mesh conforms to them). Both meshes are scored by
+``quality.quality_report`` against the same size field.
+
+Run: python -m benchmarks.bench_end_to_end [--sizes 1e4 1e5 1e6] [--no-write]
+Writes the "End to end against Gmsh" section of benchmarks/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+
+from benchmarks._common import machine, maxrss_mb, run_worker, write_section
+
+MODULE = "benchmarks.bench_end_to_end"
+
+
+def scaleref_for(target: float) -> float:
+    """scaleref giving about ``target`` triangles inside model2's domain (host)."""
+    from meshopt_jax import examples
+    from meshopt_jax.sizing import expected_triangles, size_field
+
+    ex = examples.load("model2")
+    s = ex.scaleref
+    for _ in range(3):
+        e = expected_triangles(size_field(ex.model, scaleref=s), ex.domain.points)
+        s *= math.sqrt(e / target)
+    return float(s)
+
+
+def _quality(mesh, ex, field) -> dict:
+    from meshopt_jax import quality_report
+
+    rep = quality_report(mesh, ex.model, ex.curves, size=field)
+    return {
+        "triangles": int(mesh.n_triangles), "qmin": rep["q"]["min"], "qmean": rep["q"]["mean"], "f1": rep["f1"],
+        "f2": rep["f2"], "di_min": rep["di_over_scl"]["min"],
+        "curve_max": max(c["max"] for n, c in rep["curves"].items() if n != ex.domain.name),
+        "domain_max": rep["curves"][ex.domain.name]["max"] if ex.domain.name in rep["curves"] else float("nan"),
+    }
+
+
+def worker_meshopt(scaleref: float) -> dict:
+    t_import = time.perf_counter()
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from meshopt_jax import examples, mesh_model
+    from meshopt_jax.sizing import size_field
+
+    ex = examples.load("model2")
+    field = size_field(ex.model, scaleref=scaleref)
+    rss0 = maxrss_mb()
+    t0 = time.perf_counter()
+    res = mesh_model(ex.model, ex.curves, size=field, allow_large=True)
+    wall = time.perf_counter() - t0
+    solve_s = sum(h["wall_s"] for h in res.history)
+    out = {"tool": "meshopt_jax", "wall": wall, "solves_s": solve_s, "rss_before_mb": rss0, "maxrss_mb": maxrss_mb(),
+           "import_s": t0 - t_import, "status": res.status, "evaluations": sum(h["evaluations"] for h in res.history),
+           "compilations": res.history[-1]["compilations"]}
+    out.update(_quality(res.mesh, ex, field))
+    return out
+
+
+def gmsh_mesh(ex, field):
+    """Mesh model2's domain with Gmsh: OCC surface cut by the interfaces, size = sqrt(3) scl (host)."""
+    import gmsh
+
+    from meshopt_jax.mesh import Mesh
+
+    gmsh.initialize(["-noenv"])
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("model2")
+        occ = gmsh.model.occ
+
+        def polyline(pts, closed):
+            tags = [occ.addPoint(float(x), float(z), 0.0) for x, z in pts]
+            if closed:
+                tags.append(tags[0])
+            return [occ.addLine(a, b) for a, b in zip(tags[:-1], tags[1:])]
+
+        loop = occ.addCurveLoop(polyline(ex.domain.points, True))
+        surf = occ.addPlaneSurface([loop])
+        lines = [ln for c in ex.interfaces for ln in polyline(c.points, False)]
+        occ.fragment([(2, surf)], [(1, ln) for ln in lines])
+        occ.synchronize()
+        # size field: a list-based view of scalar triangles over the size grid, as a background mesh
+        g = field.values
+        nz, nx = g.shape
+        dx, dz = field.spacing
+        x = field.origin[0] + dx * np.arange(nx)
+        z = field.origin[1] + dz * np.arange(nz)
+        X, Z = np.meshgrid(x, z)
+        H = math.sqrt(3.0) * g
+        ij = np.arange(nz * nx).reshape(nz, nx)
+        a, b, c, d = ij[:-1, :-1].ravel(), ij[:-1, 1:].ravel(), ij[1:, 1:].ravel(), ij[1:, :-1].ravel()
+        tri = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
+        Xf, Zf, Hf = X.ravel(), Z.ravel(), H.ravel()
+        data = np.c_[Xf[tri], Zf[tri], np.zeros_like(Xf[tri]), Hf[tri]].ravel()
+        view = gmsh.view.add("size")
+        gmsh.view.addListData(view, "ST", len(tri), data.tolist())
+        fld = gmsh.model.mesh.field.add("PostView")
+        gmsh.model.mesh.field.setNumber(fld, "ViewTag", view)
+        gmsh.model.mesh.field.setAsBackgroundMesh(fld)
+        for opt in ("Mesh.MeshSizeExtendFromBoundary", "Mesh.MeshSizeFromPoints", "Mesh.MeshSizeFromCurvature"):
+            gmsh.option.setNumber(opt, 0)
+        t0 = time.perf_counter()
+        gmsh.model.mesh.generate(2)
+        t_generate = time.perf_counter() - t0
+        tags, coords, _ = gmsh.model.mesh.getNodes()
+        etypes, _, enodes = gmsh.model.mesh.getElements(2)
+        tri_nodes = np.concatenate([n for t, n in zip(etypes, enodes) if t == 2]).reshape(-1, 3)
+        lookup = np.zeros(int(tags.max()) + 1, np.int64)
+        lookup[tags.astype(np.int64)] = np.arange(len(tags))
+        pts = coords.reshape(-1, 3)[:, :2]
+        used = np.unique(lookup[tri_nodes.astype(np.int64)])
+        remap = np.full(len(pts), -1)
+        remap[used] = np.arange(len(used))
+        mesh = Mesh(pts[used], remap[lookup[tri_nodes.astype(np.int64)]], orient=True)
+        return mesh, t_generate, gmsh.__version__
+    finally:
+        gmsh.finalize()
+
+
+def worker_gmsh(scaleref: float) -> dict:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from meshopt_jax import examples
+    from meshopt_jax.sizing import size_field
+
+    ex = examples.load("model2")
+    field = size_field(ex.model, scaleref=scaleref)
+    rss0 = maxrss_mb()
+    t0 = time.perf_counter()
+    mesh, t_gen, version = gmsh_mesh(ex, field)
+    wall = time.perf_counter() - t0
+    out = {"tool": f"Gmsh {version}", "wall": wall, "generate_s": t_gen, "rss_before_mb": rss0, "maxrss_mb": maxrss_mb(),
+           "status": f"generate(2) alone {t_gen:.1f} s"}
+    out.update(_quality(mesh, ex, field))
+    return out
+
+
+def gmsh_available() -> str | None:
+    try:
+        import gmsh
+
+        return gmsh.__version__
+    except Exception:  # noqa: BLE001 - ImportError or a broken shared library
+        return None
+
+
+def run(sizes) -> tuple[str, list[dict]]:
+    version = gmsh_available()
+    rows = [
+        "| target | scaleref (m) | tool | triangles | wall (s) | ours / Gmsh time | peak RSS (MB) | RSS after imports (MB) "
+        "| q min | q mean | f1 | smallest di/scl | max interface distance (scl) | status |",
+        "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    records = []
+    for target in sizes:
+        s = scaleref_for(target)
+        ours = run_worker(MODULE, ["--worker", "meshopt", repr(s)])
+        theirs = run_worker(MODULE, ["--worker", "gmsh", repr(s)]) if version else {"skipped": True}
+        records.append({"target": target, "scaleref": s, "meshopt": ours, "gmsh": theirs})
+        for r, other in ((ours, theirs), (theirs, None)):
+            if "skipped" in r:
+                rows.append(f"| {target:.0e} | {s:.3f} | Gmsh | skipped: gmsh is not installed |")
+                continue
+            if "error" in r:
+                rows.append(f"| {target:.0e} | {s:.3f} | {'meshopt_jax' if other is not None else 'Gmsh'} | failed: {r['error'][-300:]!r} |")
+                continue
+            ratio = f"{r['wall'] / other['wall']:.2f}" if other is not None and "wall" in other else ""
+            rows.append(
+                f"| {target:.0e} | {s:.3f} | {r['tool']} | {r['triangles']} | {r['wall']:.1f} | {ratio} | {r['maxrss_mb']:.0f} "
+                f"| {r['rss_before_mb']:.0f} | {r['qmin']:.3f} | {r['qmean']:.4f} | {r['f1']:.4f} | {r['di_min']:.3f} "
+                f"| {r['curve_max']:.3f} | {r.get('status', 'ok')} |"
+            )
+        print("\n".join(rows[-2:]), flush=True)
+    note = (
+        f"Gmsh {version} from PyPI, default 2D algorithm (Frontal-Delaunay), default thread settings."
+        if version else "Gmsh is not installed (`pip install gmsh`), so its rows are missing."
+    )
+    body = (
+        f"`python -m benchmarks.bench_end_to_end --sizes {' '.join(f'{s:.0e}' for s in sizes)}`; {machine()}.\n\n"
+        "Built-in model2 (three interfaces), scaleref chosen so that `expected_triangles` over the domain hits the "
+        "target; one fresh process per mesh. meshopt_jax: `mesh_model(model, curves, size=field, allow_large=True)` "
+        "with the defaults (initial mesh, stage 1, stage 2 rounds, snapping, trimming), wall time including JAX "
+        "compilation. Gmsh: the domain polygon as an OCC surface fragmented by the interface polylines (embedded, "
+        "conforming), mesh size sqrt(3) scl from a PostView background field on the size grid (sizes from points, "
+        "boundary and curvature off), `generate(2)`; wall time from `initialize` to the extracted mesh. "
+        + note + " Both meshes scored by `quality_report` with the same size field: q = 2 di/do, f1 = "
+        "sqrt(mean (di/scl - 1)^2), smallest di/scl, and the largest distance of the interfaces to the mesh edges "
+        "(in units of the local scl). Peak RSS: `getrusage(RUSAGE_SELF).ru_maxrss` of the process, which includes "
+        "the imports (the column after it).\n\n" + "\n".join(rows)
+        + "\n\nTargets: end to end faster than Gmsh with embedded curves at 1e5 and 1e6 triangles, at better "
+        "quality; peak memory linear in the mesh size."
+    )
+    return body, records
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5, 1e6])
+    ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--worker", nargs=2, metavar=("TOOL", "SCALEREF"))
+    args = ap.parse_args(argv)
+    if args.worker:
+        tool, s = args.worker[0], float(args.worker[1])
+        print(json.dumps(worker_meshopt(s) if tool == "meshopt" else worker_gmsh(s)))
+        return
+    body, _ = run(args.sizes)
+    print(body)
+    if not args.no_write:
+        write_section("End to end against Gmsh", body)
+
+
+if __name__ == "__main__":
+    main()
