@@ -166,10 +166,11 @@ def _intersections(p: np.ndarray, q: np.ndarray, tol: float = 1e-9) -> np.ndarra
     r, s = b - a, d - c
     den = r[..., 0] * s[..., 1] - r[..., 1] * s[..., 0]
     qa = c - a
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (qa[..., 0] * s[..., 1] - qa[..., 1] * s[..., 0]) / den
-        u = (qa[..., 0] * r[..., 1] - qa[..., 1] * r[..., 0]) / den
-    hit = (np.abs(den) > 0) & (t >= -tol) & (t <= 1 + tol) & (u >= -tol) & (u <= 1 + tol)
+    ok = np.abs(den) > 0
+    safe = np.where(ok, den, 1.0)  # parallel segments never count as crossing
+    t = (qa[..., 0] * s[..., 1] - qa[..., 1] * s[..., 0]) / safe
+    u = (qa[..., 0] * r[..., 1] - qa[..., 1] * r[..., 0]) / safe
+    hit = ok & (t >= -tol) & (t <= 1 + tol) & (u >= -tol) & (u <= 1 + tol)
     pts = (a + t[..., None] * r)[hit]
     return pts.reshape(-1, 2)
 

@@ -50,7 +50,7 @@ class MeshResult:
             number of energy compilations so far.
         status: "ok", or why the best valid mesh was returned instead of a converged one.
         untrimmed: the mesh of the padded box before trimming (for plots).
-        scale: the length (m) the solver coordinates were divided by.
+        scale: the length (m) the solver coordinates were divided by (a power of two).
     """
 
     mesh: Mesh
@@ -165,7 +165,9 @@ class _Run:
 
     def __init__(self, mesh: Mesh, size: sizing.SizeField, weights, options, modes, report):
         self.tri = np.asarray(mesh.triangles)  # current connectivity; edge flips change it
-        self.scale = float(np.median(size.sample(mesh.points)))
+        # A power of two near the median target size: scaling is then exact in floating
+        # point, so fixed vertices come back bit for bit.
+        self.scale = float(2.0 ** np.round(np.log2(np.median(size.sample(mesh.points)))))
         self.grid, self.origin, self.spacing = size.jax_arrays()
         self.weights = weights
         self.options = options

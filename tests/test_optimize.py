@@ -1,0 +1,159 @@
+"""End-to-end tests of the optimiser: a small synthetic model (fast) and the built-in
+models at their recommended sizes (slow)."""
+
+import jax
+import numpy as np
+import pytest
+
+from meshopt_jax import examples, geometry, mesh_model, quality_report, sizing
+from meshopt_jax.curves import Curve
+from meshopt_jax.initial import initial_mesh
+from meshopt_jax.optimize import optimize
+from meshopt_jax.sizing import VelocityModel
+
+
+def small_problem():
+    """600 x 400 m: water over a sloping sea floor, one interface; a few hundred triangles."""
+    x = np.arange(0.0, 601.0, 10.0)
+    z = np.arange(0.0, 401.0, 10.0)
+    X, Z = np.meshgrid(x, z)
+    floor = 120.0 + 0.1 * X
+    horizon = 260.0 + 20.0 * np.sin(2 * np.pi * X / 600.0)
+    vp = np.where(Z < floor, 1500.0, np.where(Z < horizon, 2000.0, 2600.0))
+    model = VelocityModel(vp, (10.0, 10.0))
+    xs = np.linspace(0.0, 600.0, 31)
+    top = np.c_[xs, 120.0 + 0.1 * xs]
+    domain = Curve(np.vstack([top, [[600.0, 400.0], [0.0, 400.0]]]), closed=True, name="domain")
+    interface = Curve(np.c_[xs, 260.0 + 20.0 * np.sin(2 * np.pi * xs / 600.0)], name="horizon")
+    return model, [domain, interface], 15.0
+
+
+def _q_di(mesh, size):
+    c = geometry.corners(mesh.points, mesh.triangles)
+    q = np.asarray(geometry.radius_ratio(c))
+    di = np.asarray(geometry.inscribed_diameter(c)) / size.sample(np.asarray(geometry.centroids(c)))
+    return q, di
+
+
+@pytest.fixture(scope="module")
+def small_runs():
+    model, curves, scaleref = small_problem()
+    size = sizing.size_field(model, scaleref=scaleref)
+    start = initial_mesh(model, curves, size=size)
+    runs = {
+        mode: optimize(start, model, curves, size=size, gradient=mode, keep_meshes=True)
+        for mode in ("exact", "thesis")
+    }
+    return model, curves, size, start, runs
+
+
+def test_small_model_result_is_valid_and_conforming(small_runs):
+    model, curves, size, start, runs = small_runs
+    res = runs["exact"]
+    q, di = _q_di(res.mesh, size)
+    assert (q > 0).all()
+    assert q.min() >= 0.5 and q.mean() >= 0.9
+    assert di.min() >= 0.5
+    rep = quality_report(res.mesh, model, curves, size=size)
+    for name, fit in rep["curves"].items():
+        assert fit["max"] <= 0.06, (name, fit)
+    # Two layers under the sea floor, numbered top down, and every curve has edges.
+    assert sorted(set(res.layer.tolist())) == [0, 1]
+    zc = res.mesh.points[res.mesh.triangles, 1].mean(axis=1)
+    assert zc[res.layer == 0].mean() < zc[res.layer == 1].mean()
+    assert set(res.curve_edges) == {"domain", "horizon"}
+    e = res.curve_edges["horizon"]
+    mid = res.mesh.points[e].mean(axis=1)
+    np.testing.assert_allclose(mid[:, 1], 260.0 + 20.0 * np.sin(2 * np.pi * mid[:, 0] / 600.0), atol=0.06 * 30)
+    # Trimmed: every triangle inside the domain.
+    assert (zc > 120.0 + 0.1 * res.mesh.points[res.mesh.triangles, 0].mean(axis=1) - 1e-6).all()
+
+
+def test_stage_energies_do_not_increase_and_stage1_keeps_fixed_vertices(small_runs):
+    _, _, _, start, runs = small_runs
+    for res in runs.values():
+        for h in res.history:
+            total = np.asarray(h["total"])
+            total = total[np.isfinite(total)]
+            assert total[-1] <= total[0] + 1e-12, h["stage"]
+        stage1 = res.history[0]
+        assert stage1["stage"] == "stage1"
+        np.testing.assert_array_equal(stage1["points"][start.fixed], start.points[start.fixed])
+        assert not np.allclose(stage1["points"][~start.fixed], start.points[~start.fixed])
+
+
+def test_exact_and_thesis_modes_differ(small_runs):
+    *_, runs = small_runs
+    a = [h for h in runs["exact"].history if h["stage"] == "stage2"]
+    b = [h for h in runs["thesis"].history if h["stage"] == "stage2"]
+    assert a and b
+    assert a[0]["f3"] != b[0]["f3"]
+    # Same stage 1 (f3 plays no part there).
+    np.testing.assert_allclose(runs["exact"].history[0]["total"], runs["thesis"].history[0]["total"])
+
+
+def test_compilations_stay_bounded(small_runs):
+    *_, runs = small_runs
+    hist = runs["exact"].history
+    rounds = [h for h in hist if h["stage"] == "stage2"]
+    # One compile per (modes, bucket) pair, not one per round.
+    assert hist[-1]["compilations"] <= 3 + len(rounds)
+
+
+def test_snap_false_keeps_the_thesis_result(small_runs):
+    model, curves, size, start, runs = small_runs
+    res = optimize(start, model, curves, size=size, snap=False)
+    assert all(h["stage"] != "snap" for h in res.history)
+    rep = quality_report(res.mesh, model, curves, size=size)
+    assert max(f["max"] for f in rep["curves"].values()) > 0.01  # not snapped
+    assert res.fit_before_snap is not None
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(scaleref=-1.0), "scaleref must be a finite number > 0"),
+        (dict(scaleref=15.0, weights=(1.0, -1.0, 1.0)), "weights must be three finite numbers >= 0"),
+        (dict(scaleref=15.0, solver="newton"), "solver must be 'lbfgs' or 'bfgs'"),
+        (dict(scaleref=15.0, gradient="approx"), "gradient must be 'exact' or 'thesis'"),
+    ],
+)
+def test_bad_requests_fail_before_any_solve(kwargs, message, monkeypatch):
+    from meshopt_jax import solvers
+
+    model, curves, _ = small_problem()
+    monkeypatch.setattr(solvers, "solve", lambda *a, **k: pytest.fail("a solve ran"))
+    with pytest.raises(ValueError, match=message):
+        mesh_model(model, curves, **kwargs)
+
+
+def test_curve_outside_the_model_fails_before_any_solve():
+    model, curves, _ = small_problem()
+    far = Curve(np.array([[100.0, 500.0], [300.0, 520.0]]), name="too deep")
+    with pytest.raises(ValueError, match="too deep"):
+        mesh_model(model, [*curves, far], scaleref=15.0)
+
+
+def test_dense_bfgs_is_refused_for_large_meshes():
+    from meshopt_jax.solvers import SolverOptions, check_solver_size
+
+    with pytest.raises(ValueError, match="dense BFGS on 100000 variables"):
+        check_solver_size(SolverOptions(name="bfgs"), 100_000)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["model1", "model2", "zigzag_smooth"])
+def test_builtin_models_reach_the_quality_bars(name):
+    ex = examples.load(name)
+    size = sizing.size_field(ex.model, scaleref=ex.scaleref)
+    res = mesh_model(ex.model, ex.curves, size=size)
+    q, di = _q_di(res.mesh, size)
+    rep = quality_report(res.mesh, ex.model, ex.curves, size=size)
+    assert res.status == "ok"
+    assert q.min() >= 0.5
+    # Measured (see the optimiser issue's note): model1 0.963, model2 0.92, zigzag_smooth 0.964.
+    assert q.mean() >= 0.9
+    assert rep["f1"] <= 0.15
+    assert di.min() >= 0.5
+    for fit in rep["curves"].values():
+        assert fit["max"] <= 0.06
