@@ -58,9 +58,6 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import matplotlib
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
@@ -70,7 +67,7 @@ from meshopt_jax import examples
 from meshopt_jax.gradient_check import gradient_errors_along
 from meshopt_jax.quality import triangle_quality
 
-plt.rcParams["figure.dpi"] = 80
+plt.rcParams["figure.dpi"] = 64
 
 # %% [markdown]
 # **Workaround (temporary).** `crossings._node_positions_host` indexes the mesh vertices
@@ -190,7 +187,9 @@ for label, name, sr in (("model1", "model1", SR1), ("model2 w3=1", "model2", SR2
     CASES[blabel] = tuple(r["key"] for r in pair(blabel, name, srb, solver="bfgs"))
     # the same coarse mesh with L-BFGS, for a like-for-like solver comparison (full run only)
     llabel = None if SMALL else f"{label} L-BFGS (BFGS size)"
-    if llabel:
+    if name == "model2" and BFGS_COARSEN in SWEEP_CASES:
+        llabel = SWEEP_CASES[BFGS_COARSEN]  # the sweep already ran L-BFGS at this size
+    elif llabel:
         CASES[llabel] = tuple(r["key"] for r in pair(llabel, name, srb))
     BFGS_CASES[label] = (blabel, llabel)
 print(f"{len(RESULTS)} runs in {time.perf_counter() - T_START:.0f} s")
