@@ -25,6 +25,7 @@ examples:
       --frequency 5 --per-wavelength 10 -o mesh.msh --report report.json
   meshopt-jax quality mesh.msh --model model2
   meshopt-jax examples
+  meshopt-jax figures docs/figures                        # thesis figures 5-2 ... 5-15
 
 curves file (JSON): a list of objects, one per curve, in metres (x right, z = depth down):
   [{"name": "domain", "closed": true,  "points": [[0, 500], [4000, 500], [4000, 2000], [0, 2000]]},
@@ -103,10 +104,22 @@ def _load_problem(args):
     return model, curves, scaleref, None, name
 
 
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever sys.stderr is at the time (so redirection after start-up works)."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
+
+
 def _progress_logger() -> logging.Logger:
     logger = logging.getLogger("meshopt_jax.cli")
     if not logger.handlers:
-        handler = logging.StreamHandler(sys.stderr)
+        handler = _StderrHandler()
         handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
         logger.addHandler(handler)
     logger.setLevel(logging.INFO)
@@ -180,6 +193,15 @@ def _cmd_examples(args) -> int:
     return 0
 
 
+def _cmd_figures(args) -> int:
+    from .figures import thesis_figures
+
+    log = _progress_logger()
+    for path in thesis_figures(args.outdir, progress=lambda msg: log.info("figures: %s", msg)):
+        print(path)
+    return 0
+
+
 def _add_problem_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--velocity", metavar="FILE", help="vp grid: .npy, .npz (vp, spacing, origin) or SEG-Y")
     p.add_argument("--spacing", type=float, nargs=2, metavar=("DX", "DZ"), help="grid spacing in metres")
@@ -220,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(func=_cmd_quality)
     ex = sub.add_parser("examples", help="list the built-in models")
     ex.set_defaults(func=_cmd_examples)
+    fg = sub.add_parser("figures", help="regenerate the thesis's figures for the built-in models (PNGs)")
+    fg.add_argument("outdir", nargs="?", default="figures")
+    fg.set_defaults(func=_cmd_figures)
     return ap
 
 

@@ -318,9 +318,34 @@ def _by_depth(labels: np.ndarray, mesh: Mesh) -> np.ndarray:
     return rank[inv].astype(np.int32)
 
 
-def renumber_layers(layer: np.ndarray, mesh: Mesh) -> np.ndarray:
-    """Consecutive layer numbers, top down, after triangles were removed (host)."""
-    return _by_depth(layer, mesh) if len(layer) else layer.astype(np.int32)
+def renumber_layers(layer: np.ndarray, mesh: Mesh, min_triangles: int = 3) -> np.ndarray:
+    """Consecutive layer numbers, top down, after triangles were removed (host).
+
+    A region of fewer than ``min_triangles`` triangles (a corner cut off where two chains
+    meet, below the mesh's resolution) joins the neighbouring layer it shares most edges with.
+    """
+    if not len(layer):
+        return layer.astype(np.int32)
+    layer = np.asarray(layer).copy()
+    t1, k1, t2, k2 = _interior_pairs(mesh.triangles)
+    for _ in range(4):
+        counts = np.bincount(layer)
+        small = np.flatnonzero((counts > 0) & (counts < min_triangles))
+        if len(small) == 0 or len(small) == np.count_nonzero(counts):
+            break
+        for lab in small.tolist():
+            mine = layer == lab
+            a = np.r_[layer[t2][mine[t1]], layer[t1][mine[t2]]]
+            a = a[a != lab]
+            if len(a):
+                layer[mine] = np.bincount(a).argmax()
+    return _by_depth(layer, mesh)
+
+
+def _interior_pairs(triangles: np.ndarray):
+    from .flips import interior_edges
+
+    return interior_edges(triangles)
 
 
 def trim(mesh: Mesh, domain: Curve) -> tuple[Mesh, np.ndarray, np.ndarray]:

@@ -123,7 +123,36 @@ def _morton_order(p: np.ndarray, box, bits: int = 20) -> np.ndarray:
     return np.argsort(spread(s[:, 0]) | (spread(s[:, 1]) << np.uint64(1)), kind="stable")
 
 
-def _distmesh_step(p, hp, src, dst, box, tol, fscale: float = 1.2, deltat: float = 0.2):
+def _curve_points(curve, hfun, box) -> np.ndarray:
+    """Host: points along a polyline at the local spacing h (integral of ds/h in equal
+    steps between its corners), inside the box. Closed curves are walked round once."""
+    from .curves import Curve
+
+    pts = np.vstack([curve.points, curve.points[:1]]) if curve.closed else curve.points
+    corners = curve.corners() if isinstance(curve, Curve) and len(curve.points) > 2 else np.zeros(len(curve.points), bool)
+    keep = np.flatnonzero(corners)
+    stops = np.unique(np.r_[0, keep, len(pts) - 1])
+    out = []
+    for a, b in zip(stops[:-1], stops[1:]):
+        piece = pts[a : b + 1]
+        seg = np.linalg.norm(np.diff(piece, axis=0), axis=1)
+        arc = np.r_[0.0, np.cumsum(seg)]
+        dense_s = np.linspace(0.0, arc[-1], max(64, 8 * len(piece)))
+        dense = np.c_[np.interp(dense_s, arc, piece[:, 0]), np.interp(dense_s, arc, piece[:, 1])]
+        w = 1.0 / hfun(dense)
+        cum = np.r_[0.0, np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(dense_s))]
+        nseg = max(1, int(round(cum[-1])))
+        s = np.interp(np.linspace(0.0, cum[-1], nseg + 1), cum, dense_s)
+        out.append(np.c_[np.interp(s, arc, piece[:, 0]), np.interp(s, arc, piece[:, 1])][:-1])
+    if not curve.closed:
+        out.append(pts[-1:])
+    q = np.concatenate(out)
+    xmin, xmax, zmin, zmax = box
+    inside = (q[:, 0] > xmin) & (q[:, 0] < xmax) & (q[:, 1] > zmin) & (q[:, 1] < zmax)
+    return q[inside]
+
+
+def _distmesh_step(p, hp, src, dst, box, tol, fscale: float = 1.2, deltat: float = 0.2, pinned=None):
     """Host: one DistMesh step on directed bars src -> dst (force applied to src).
 
     Repulsive bar forces max(L0 - L, 0) with L0 = h * fscale * sqrt(sum L^2 / sum h^2)
@@ -140,6 +169,8 @@ def _distmesh_step(p, hp, src, dst, box, tol, fscale: float = 1.2, deltat: float
     d = np.column_stack([np.bincount(src, F * bv[:, 0], n), np.bincount(src, F * bv[:, 1], n)])
     d[(np.abs(p[:, 0] - xmin) < tol) | (np.abs(p[:, 0] - xmax) < tol), 0] = 0.0
     d[(np.abs(p[:, 1] - zmin) < tol) | (np.abs(p[:, 1] - zmax) < tol), 1] = 0.0
+    if pinned is not None:
+        d[pinned] = 0.0
     new = np.clip(p + d, [xmin, zmin], [xmax, zmax])
     return new, float(np.max(np.sqrt((d**2).sum(1)) / hp))
 
@@ -180,8 +211,10 @@ def size_adapted_mesh(
     polish: int = 15,
     knn: int = 6,
     ttol: float = 0.25,
+    curves=(),
     progress: ProgressFn | logging.Logger | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+    return_pinned: bool = False,
+):
     """Host: a size-adapted triangulation of the box ``(xmin, xmax, zmin, zmax)``.
 
     ``size_fn(points (n, 2)) -> (n,)`` gives the target inscribed-circle diameter scl at
@@ -192,7 +225,10 @@ def size_adapted_mesh(
     ``iterations`` DistMesh steps run on k-nearest-neighbour bars (``knn`` neighbours,
     re-queried when a vertex has moved ``ttol`` of its spacing), then ``polish`` steps on
     the Delaunay edges (re-triangulated on the same rule); a final Delaunay gives the
-    triangles. ``progress(stage, i, n, info)`` (or a ``logging.Logger``, at INFO) hears
+    triangles. ``curves`` (Curve objects) get vertices along them at the local spacing,
+    held still while the others settle, with no other vertex within about h/2 of them:
+    the start is then close to conforming. ``progress(stage, i, n, info)`` (or a
+    ``logging.Logger``, at INFO) hears
     of the stages "points", "smooth" (each step) and "done"; None is quiet.
     """
     report = _reporter(progress)
@@ -231,14 +267,30 @@ def size_adapted_mesh(
     ok = dist > 0.45 * hin
     pin = pin[ok]
     pb = _boundary_points(box, hfun)
-    p = np.concatenate([pb, pin])
+    pc = np.concatenate([_curve_points(c, hfun, box) for c in curves]) if len(curves) else np.zeros((0, 2))
+    if len(pc):
+        # Curve points too close to the box or to each other (where curves meet) go.
+        hc = hfun(pc)
+        dbox = np.minimum.reduce([pc[:, 0] - xmin, xmax - pc[:, 0], pc[:, 1] - zmin, zmax - pc[:, 1]])
+        pc, hc = pc[dbox > 0.45 * hc], hc[dbox > 0.45 * hc]
+        keep_c = np.ones(len(pc), bool)
+        for i, j in sorted(cKDTree(pc).query_pairs(0.3 * float(hc.min()))):
+            if keep_c[i] and np.linalg.norm(pc[i] - pc[j]) < 0.3 * min(hc[i], hc[j]):
+                keep_c[j] = False
+        pc = pc[keep_c]
+        near, _ = cKDTree(pc).query(pin, k=1)
+        pin = pin[near > 0.5 * hfun(pin)]
+    p = np.concatenate([pb, pc, pin])
     n = len(p)
+    pinned = np.zeros(n, bool)
+    pinned[len(pb) : len(pb) + len(pc)] = True
     report("points", 0, iterations, {"points": n, "boundary": len(pb), "seconds": time.perf_counter() - t0})
 
     # DistMesh (Persson & Strang 2004): first on k-nearest-neighbour bars (a KD-tree query
     # is much cheaper than a Delaunay), then on the Delaunay edges, re-triangulating only
     # when a vertex has moved more than ttol of its spacing since the last triangulation
-    p = p[_morton_order(p, box)]
+    order = _morton_order(p, box)
+    p, pinned = p[order], pinned[order]
     span = np.array([xmax - xmin, zmax - zmin])
     lo = np.array([xmin, zmin])
     tol = 1e-9 * span.max()
@@ -261,7 +313,7 @@ def size_adapted_mesh(
             plast = p.copy()
             nrebuild += 1
         hp = hfun(p)
-        p, move = _distmesh_step(p, hp, src, dst, box, tol)
+        p, move = _distmesh_step(p, hp, src, dst, box, tol, pinned=pinned)
         if progress is not None:
             report("smooth", it + 1, total, {"move": move, "rebuilds": nrebuild, "seconds": time.perf_counter() - t0})
     if tri is None or np.any(p != plast):
@@ -270,9 +322,11 @@ def size_adapted_mesh(
     used[tri.ravel()] = True
     if not used.all():
         remap = np.cumsum(used) - 1
-        p = p[used]
+        p, pinned = p[used], pinned[used]
         tri = remap[tri]
     report("done", total, total, {"points": len(p), "triangles": len(tri), "seconds": time.perf_counter() - t0})
+    if return_pinned:
+        return p, tri.astype(np.int32), pinned
     return p, tri.astype(np.int32)
 
 
@@ -308,6 +362,7 @@ def initial_mesh(
     progress: ProgressFn | logging.Logger | None = None,
     limit: float = 2e6,
     allow_large: bool = False,
+    on_curves: bool = False,
 ):
     """Host: the initial size-adapted mesh of the padded box around the domain (thesis 5-1).
 
@@ -325,6 +380,8 @@ def initial_mesh(
         progress: None (quiet), a callback ``progress(stage, i, n, info)`` or a logger.
         limit, allow_large: refuse more than about `limit` expected triangles
             (`check_triangle_count`) unless `allow_large`.
+        on_curves: also put vertices along every curve at the local spacing (fixed, like
+            the box sides). False is the thesis's start (MESH2D without the curves).
 
     Returns:
         a `Mesh` with counter-clockwise triangles, sorted along a Hilbert curve, and
@@ -363,8 +420,9 @@ def initial_mesh(
     expected = expected_triangles(field, corners)
     check_triangle_count(expected, limit=limit, allow_large=allow_large)
 
-    points, triangles = size_adapted_mesh(
-        field.sample, box, seed=int(seed), iterations=iterations, polish=polish, progress=progress
+    points, triangles, pinned = size_adapted_mesh(
+        field.sample, box, seed=int(seed), iterations=iterations, polish=polish, progress=progress,
+        curves=curves if on_curves else (), return_pinned=True,
     )
     tol = 1e-9 * max(box[1] - box[0], box[3] - box[2])
     fixed = (
@@ -372,6 +430,7 @@ def initial_mesh(
         | (np.abs(points[:, 0] - box[1]) < tol)
         | (np.abs(points[:, 1] - box[2]) < tol)
         | (np.abs(points[:, 1] - box[3]) < tol)
+        | pinned
     )
     mesh, _, _ = Mesh(points, triangles, fixed).reorder()
     return mesh

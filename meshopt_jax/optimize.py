@@ -306,6 +306,7 @@ def optimize(
     fixed: np.ndarray | None = None,
     polish_rounds: int = 3,
     keep_meshes: bool = False,
+    chord_weight: float = 0.1,
     progress=None,
 ) -> MeshResult:
     """Optimise any starting mesh covering the domain: the two stages, snap, trim, layers.
@@ -328,6 +329,9 @@ def optimize(
         polish_rounds: at most this many (solve, edge flips) rounds after snapping.
         keep_meshes: store ``points`` and ``triangles`` (metres) after each inner solve in
             the history, for plots and gradient comparisons along the run.
+        chord_weight: the final (snapped) solve keeps f3, now the areas between the curve
+            and its chord edges, at this fraction of its eq. 5-19/5-20 normalised weight:
+            enough to shorten chords where the curve bends, not so much that it spoils shape.
         progress: None (quiet), a ``logging.Logger`` or ``callback(stage, info)``.
     """
     if gradient not in ("exact", "thesis"):
@@ -403,7 +407,7 @@ def optimize(
                 if w3 > 0:
                     polys = _scaled(crossings.curve_polygons(run.mesh(points / scale), curves), 1.0 / scale)
                     # Normalised afresh (eqs. 5-19, 5-20): the chord areas are far smaller than stage 2's f3.
-                    w3p = fit.normalised_weight(w3, run.energy_values(points / scale, (w1, w2, 1.0), polys)[3], w3_offset)
+                    w3p = chord_weight * fit.normalised_weight(w3, run.energy_values(points / scale, (w1, w2, 1.0), polys)[3], w3_offset)
                 out = run.run("snap", k, points / scale, fixed3, (w1, w2, w3p), polys, slide=slide)
                 points = out.y * scale
                 before = run.flips
@@ -443,11 +447,15 @@ def mesh_model(
     padding: float | None = None,
     seed: int = 0,
     allow_large: bool = False,
+    on_curves: bool = True,
     progress=None,
     **kwargs,
 ) -> MeshResult:
     """The main job: initial size-adapted mesh (5-1), then :func:`optimize`.
 
+    ``on_curves=True`` (default) starts from a size-adapted mesh that already has vertices
+    along the curves, which keeps the triangles next to the curves well shaped; False is
+    the thesis's start (MESH2D without the curves), where stage 2 does all the fitting.
     All of :func:`optimize`'s keywords (weights, solver, gradient, snap, ...) pass through.
     Bad input (a curve outside the model, scaleref <= 0, too many triangles) is refused
     before any solve.
@@ -462,6 +470,8 @@ def mesh_model(
             raise ValueError("give scaleref (eq. 5-1) or a SizeField as size=")
         size = sizing.size_field(model, scaleref=scaleref)
     t0 = time.perf_counter()
-    mesh = initial_mesh(model, curves, size=size, padding=padding, seed=seed, allow_large=allow_large, progress=progress)
+    mesh = initial_mesh(
+        model, curves, size=size, padding=padding, seed=seed, allow_large=allow_large, on_curves=on_curves, progress=progress
+    )
     _reporter(progress)("initial", {"triangles": mesh.n_triangles, "time_s": time.perf_counter() - t0})
     return optimize(mesh, model, curves, size=size, progress=progress, **kwargs)

@@ -2,9 +2,13 @@
 
 The library never flips these flags on import; it checks for float64 where it matters.
 """
+import sys
+from pathlib import Path
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
+sys.path.insert(0, str(Path(__file__).parent))  # tests import shared helpers from each other
 jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 import numpy as np

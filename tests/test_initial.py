@@ -5,7 +5,7 @@ import logging
 import numpy as np
 import pytest
 
-from meshopt_jax import examples
+from meshopt_jax import examples, geometry
 from meshopt_jax.curves import Curve
 from meshopt_jax.initial import initial_mesh, size_adapted_mesh
 from meshopt_jax.mesh import Mesh
@@ -174,3 +174,24 @@ def test_large_count_allowed_only_on_request():
         initial_mesh(_model(), [_square()], scaleref=50.0, limit=10)
     mesh = initial_mesh(_model(), [_square()], scaleref=50.0, limit=10, allow_large=True)
     assert len(mesh.triangles) > 10
+
+
+def test_on_curves_puts_fixed_vertices_on_every_curve():
+    from meshopt_jax import conform, examples, sizing
+
+    ex = examples.load("model2")
+    size = sizing.size_field(ex.model, scaleref=ex.scaleref)
+    mesh = initial_mesh(ex.model, ex.curves, size=size, on_curves=True)
+    plain = initial_mesh(ex.model, ex.curves, size=size)
+    for c in ex.curves:
+        loop = np.vstack([c.points, c.points[:1]]) if c.closed else c.points
+        _, d = conform.closest_on_polyline(mesh.points, loop)
+        on = d < 1e-9
+        # About one vertex per local edge length along the curve, all of them fixed.
+        h = np.sqrt(3) * size.sample(c.points).mean()
+        assert on.sum() >= 0.7 * c.length / h
+        assert mesh.fixed[on].all()
+        _, d0 = conform.closest_on_polyline(plain.points, loop)
+        assert (d0 < 1e-9).sum() < 0.2 * on.sum()
+    q = np.asarray(geometry.radius_ratio(geometry.corners(mesh.points, mesh.triangles)))
+    assert q.min() > 0 and q.mean() > 0.94
