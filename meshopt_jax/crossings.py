@@ -779,7 +779,8 @@ def _bucket(n: int, minimum: int) -> int:
 
 
 def _node_positions_host(points, kind, i, j, a, b):
-    pos = np.where((kind == NODE_VERTEX)[:, None], points[i], a)
+    # Only vertex and crossing nodes index the mesh (a point node's i is a curve point).
+    pos = np.where((kind == NODE_VERTEX)[:, None], points[np.where(kind == NODE_VERTEX, i, 0)], a)
     c = np.flatnonzero(kind == NODE_CROSSING)
     if len(c):
         pi, pj = points[i[c]], points[j[c]]

@@ -47,7 +47,7 @@ COARSEN = 2.0 if SMALL else 1.0  # scaleref multiplier
 DEGENERATE_Q = 0.3  # "nearly degenerate": radius ratio q below this
 BFGS_COARSEN = 2.0  # BFGS is dense: its runs use scaleref * COARSEN * BFGS_COARSEN
 SWEEP = (1.0, 2.0) if SMALL else (1.0, 1.4, 2.0, 2.8)  # model-2 scaleref multipliers (figure A-6)
-RUN_ZIGZAG = True
+RUN_ZIGZAG = not SMALL
 RUN_SNAP = not SMALL
 print(f"SMALL = {SMALL}: scaleref x {COARSEN}, sweep {SWEEP}, snap case: {RUN_SNAP}")
 
@@ -69,44 +69,7 @@ from meshopt_jax.quality import triangle_quality
 
 plt.rcParams["figure.dpi"] = 64
 
-# %% [markdown]
-# **Workaround (temporary).** `crossings._node_positions_host` indexes the mesh vertices
-# with the curve-point indices of point nodes (`points[i]` for every node, its value then
-# discarded), which raises an IndexError when a curve has more points than the mesh has
-# vertices (model 2's 806 curve points against a coarse mesh). The probe below detects
-# this and, only then, replaces that helper by one that indexes vertex nodes only (same
-# values). Remove this cell once crossings.py is fixed.
-
 # %%
-from meshopt_jax import crossings as _cx
-
-
-def _probe_bug():
-    g = np.linspace(0.0, 1.0, 3)
-    X, Z = np.meshgrid(g, g)
-    pts = np.c_[X.ravel(), Z.ravel()]
-    tri = np.array([[0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4], [3, 4, 7], [3, 7, 6], [4, 5, 8], [4, 8, 7]])
-    x = np.linspace(0.05, 0.95, 12)
-    try:
-        _cx.curve_polygons((pts, tri), [np.c_[x, 0.5 + 0.1 * np.sin(6 * x)]])
-        return False
-    except IndexError:
-        return True
-
-
-if _probe_bug():
-    _orig = _cx._node_positions_host
-
-    def _node_positions_host(points, kind, i, j, a, b):
-        vi = np.where(kind == _cx.NODE_VERTEX, i, 0)
-        vj = np.where(kind == _cx.NODE_CROSSING, j, vi)
-        return _orig(points, kind, np.where(kind == _cx.NODE_CROSSING, i, vi), vj, a, b)
-
-    _cx._node_positions_host = _node_positions_host
-    assert not _probe_bug()
-    print("crossings: patched _node_positions_host (curve with more points than the mesh has vertices)")
-else:
-    print("crossings: no workaround needed")
 T_START = time.perf_counter()
 
 # %% [markdown]
@@ -127,8 +90,11 @@ def run_case(key, name, scaleref, gradient, weights=(1.0, 15.0, 1.0), solver="lb
     ex = examples.load(name)
     size = mj.size_field(ex.model, scaleref=scaleref)
     t0 = time.perf_counter()
+    # on_curves=False: the thesis's start (no vertices placed on the curves), so that
+    # stage 2's f3 does all the fitting and the two gradients can show what they do.
     res = mj.mesh_model(ex.model, ex.curves, scaleref=scaleref, weights=weights, solver=solver,
-                        gradient=gradient, snap=snap, keep_meshes=True, padding=ex.padding)
+                        gradient=gradient, snap=snap, keep_meshes=True, padding=ex.padding,
+                        on_curves=False)
     wall = time.perf_counter() - t0
     rep = mj.quality_report(res.mesh, ex.model, ex.curves, size=size)
     qv = triangle_quality(res.mesh)["q"]

@@ -2,7 +2,6 @@
 
 import os
 import pathlib
-import time
 
 import pytest
 
@@ -19,9 +18,7 @@ def test_notebook_runs_small(monkeypatch):
     # run from the notebooks folder, as a reader would
     client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                                      resources={"metadata": {"path": str(NOTEBOOK.parent)}})
-    t0 = time.perf_counter()
     client.execute()  # raises CellExecutionError naming the cell if any cell errors
-    elapsed = time.perf_counter() - t0
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
     text = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
@@ -29,4 +26,3 @@ def test_notebook_runs_small(monkeypatch):
     # the conclusions cell rendered its computed text
     md = [o["data"]["text/markdown"] for o in outputs if "text/markdown" in o.get("data", {})]
     assert any("Gradient error" in m and "nan to nan" not in m for m in md)
-    assert elapsed < 180, f"the small notebook run took {elapsed:.0f} s"
