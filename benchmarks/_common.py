@@ -104,7 +104,19 @@ def lattice_mesh(n_triangles: float, seed: int = 0):
 
 
 def maxrss_mb() -> float:
-    """Peak resident memory of this process in MB (Linux reports kB)."""
+    """Peak resident memory of this process in MB.
+
+    Linux's ``getrusage(RUSAGE_SELF).ru_maxrss`` survives ``fork`` + ``exec``, so a worker
+    started from a big benchmark process would report its parent's peak; ``VmHWM`` of
+    /proc/self/status is the high-water mark of this process's own address space. Falls
+    back to getrusage (kB on Linux) elsewhere.
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 

@@ -202,7 +202,7 @@ def run(sizes) -> tuple[str, list[dict]]:
         "boundary and curvature off), `generate(2)`; wall time from `initialize` to the extracted mesh. "
         + note + " Both meshes scored by `quality_report` with the same size field: q = 2 di/do, f1 = "
         "sqrt(mean (di/scl - 1)^2), smallest di/scl, and the largest distance of the interfaces to the mesh edges "
-        "(in units of the local scl). Peak RSS: `getrusage(RUSAGE_SELF).ru_maxrss` of the process, which includes "
+        "(in units of the local scl). Peak RSS: `VmHWM` of the worker process (getrusage's ru_maxrss is inherited across fork + exec on Linux, so it would show the parent's peak), which includes "
         "the imports (the column after it).\n\n" + "\n".join(rows)
         + "\n\nTargets: end to end faster than Gmsh with embedded curves at 1e5 and 1e6 triangles, at better "
         "quality; peak memory linear in the mesh size."
