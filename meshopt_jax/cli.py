@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -253,6 +254,12 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    # The command line is an application: keep compiled solves between runs (most of a
+    # small run is compilation). MESHOPT_JAX_CACHE="" switches it off.
+    cache = os.environ.get("MESHOPT_JAX_CACHE", str(Path.home() / ".cache" / "meshopt_jax" / "jax"))
+    if cache:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     try:
         return args.func(args)
     except (UserError, ValueError, FileNotFoundError, OSError) as err:

@@ -13,6 +13,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from .crossings import NODE_CROSSING, NODE_VERTEX, Polygons
@@ -97,3 +98,22 @@ def normalised_weight(w3: float, f3: float, offset: int = 0) -> float:
     f = abs(float(f3))
     order = math.floor(math.log10(f)) if (f > 0 and math.isfinite(f)) else 0
     return float(w3) * 10.0 ** (-(order + int(offset)))
+
+
+def fit_energy_host(points: np.ndarray, polygons: Polygons) -> float:
+    """f3 = 0.5 sum pa^2 (eqs. 5-13, 5-15) on the host, in NumPy.
+
+    Same value as :func:`fit_energy`, without compiling anything: the optimiser uses it
+    between solves (weight normalisation, stopping test).
+    """
+    from .crossings import _node_positions_host
+
+    pos = _node_positions_host(
+        np.asarray(points), np.asarray(polygons.kind), np.asarray(polygons.i), np.asarray(polygons.j),
+        np.asarray(polygons.a), np.asarray(polygons.b),
+    )
+    ref = pos[np.asarray(polygons.first)]
+    p0, p1 = pos - ref, pos[np.asarray(polygons.next)] - ref
+    term = np.where(np.asarray(polygons.mask), p0[:, 0] * p1[:, 1] - p0[:, 1] * p1[:, 0], 0.0)
+    pa = 0.5 * np.bincount(np.asarray(polygons.poly), term, minlength=polygons.n_polygons)
+    return float(0.5 * np.sum(pa * pa))

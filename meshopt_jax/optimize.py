@@ -240,22 +240,10 @@ class _Run:
         )
         return out
 
-    def energy_values(self, y: np.ndarray, weights, polygons) -> tuple[float, float, float, float]:
-        """(total, f1, f2, f3) at scaled points ``y`` (nothing fixed)."""
-        modes = _Modes(self.gradient, self.size_gradient, polygons is not None, False)
-        frame = (jnp.asarray(y), jnp.zeros(len(y), bool), None)
-        vals = _jit_parts(modes)(jnp.asarray(y), self.args(frame, weights, polygons))
-        return tuple(float(v) for v in vals)
-
 
 @functools.lru_cache(maxsize=4)
 def _jit_positions(sliding: bool):
     return jax.jit(lambda y, frame: _positions(y, frame, sliding))
-
-
-@functools.lru_cache(maxsize=16)
-def _jit_parts(modes: _Modes):
-    return jax.jit(_energy_parts(modes))
 
 
 def _scaled(polys: crossings.Polygons, factor: float) -> crossings.Polygons:
@@ -367,19 +355,22 @@ def optimize(
     w3n = None
     signature = None
     f3_prev = np.inf
+    bucket = 64
     if w3 > 0 and curves:
         for rnd in range(max_rounds):
-            polys = crossings.curve_polygons(run.mesh(y), curves)
+            # Buckets never shrink within a run, so a round re-uses the last compiled solve.
+            polys = crossings.curve_polygons(run.mesh(y), curves, min_bucket=bucket)
+            bucket = max(bucket, polys.n_segments)
             sig = polys.signature()
             if sig == signature:
                 break
             signature = sig
             polys = _scaled(polys, 1.0 / scale)
             if w3n is None:
-                w3n = fit.normalised_weight(w3, run.energy_values(y, (w1, w2, 1.0), polys)[3], w3_offset)
+                w3n = fit.normalised_weight(w3, fit.fit_energy_host(y, polys), w3_offset)
             out = run.run("stage2", rnd, y, fixed2, (w1, w2, w3n), polys)
             y = out.y
-            f3_new = run.energy_values(y, (w1, w2, 1.0), polys)[3]
+            f3_new = fit.fit_energy_host(y, polys)
             if out.result not in _USABLE:
                 status = f"stage2 round {rnd}: {out.result}"
                 break
@@ -407,7 +398,7 @@ def optimize(
                 if w3 > 0:
                     polys = _scaled(crossings.curve_polygons(run.mesh(points / scale), curves), 1.0 / scale)
                     # Normalised afresh (eqs. 5-19, 5-20): the chord areas are far smaller than stage 2's f3.
-                    w3p = chord_weight * fit.normalised_weight(w3, run.energy_values(points / scale, (w1, w2, 1.0), polys)[3], w3_offset)
+                    w3p = chord_weight * fit.normalised_weight(w3, fit.fit_energy_host(points / scale, polys), w3_offset)
                 out = run.run("snap", k, points / scale, fixed3, (w1, w2, w3p), polys, slide=slide)
                 points = out.y * scale
                 before = run.flips

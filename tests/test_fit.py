@@ -109,3 +109,15 @@ def test_normalised_weight():
     assert normalised_weight(2.0, 0.0) == 2.0
     assert normalised_weight(2.0, float("nan")) == 2.0
     assert normalised_weight(1.0, 1.0) == 1.0
+
+
+def test_host_f3_equals_the_jax_f3(random_mesh):
+    from meshopt_jax.crossings import curve_polygons
+    from meshopt_jax.fit import fit_energy, fit_energy_host
+
+    mesh = random_mesh(300, seed=11)
+    x = np.linspace(-50.0, 1050.0, 40)
+    curve = np.c_[x, 400.0 + 150.0 * np.sin(x / 170.0)]
+    polys = curve_polygons(mesh, [curve])
+    assert polys.n_used_polygons > 10
+    np.testing.assert_allclose(fit_energy_host(mesh.points, polys), float(fit_energy(mesh.points, polys)), rtol=1e-12)
