@@ -17,7 +17,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .curves import Curve
-from .mesh import Mesh, signed_areas_host
+from .mesh import Mesh, radius_ratios_host, signed_areas_host
 
 __all__ = [
     "curve_chains",
@@ -214,14 +214,14 @@ def snap_to_curves(
     step[moving] = target[moving] - pts[moving]
     frac = np.ones(len(pts))
     tri = mesh.triangles
-    floor = np.minimum(_radius_ratio_host(pts, tri), min_quality)
+    floor = np.minimum(radius_ratios_host(pts, tri), min_quality)
     for _ in range(max_halvings):
-        bad = _radius_ratio_host(pts + frac[:, None] * step, tri) < floor
+        bad = radius_ratios_host(pts + frac[:, None] * step, tri) < floor
         if not bad.any():
             break
         frac[np.unique(tri[bad])] *= 0.5
     else:
-        frac[np.unique(tri[_radius_ratio_host(pts + frac[:, None] * step, tri) < floor])] = 0.0
+        frac[np.unique(tri[radius_ratios_host(pts + frac[:, None] * step, tri) < floor])] = 0.0
     snapped = np.zeros(len(pts), bool)
     snapped[moving] = frac[moving] == 1.0
     return pts + frac[:, None] * step, snapped, at_key & snapped
@@ -276,14 +276,6 @@ def _arc_position(points: np.ndarray, loop: np.ndarray, arc: np.ndarray) -> tupl
     k = np.argmin(np.linalg.norm(points[:, None, :] - c, axis=2), axis=1)
     rows = np.arange(len(points))
     return c[rows, k], arc[k] + t[rows, k] * np.sqrt(ll[k])
-
-
-def _radius_ratio_host(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """q = 16 s |s| / (P h1 h2 h3) on the host (negative for inverted triangles)."""
-    p = points[triangles]
-    h = np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2)
-    s = signed_areas_host(points, triangles)
-    return 16.0 * s * np.abs(s) / np.maximum(h.sum(1) * h.prod(1), 1e-300)
 
 
 def layers(mesh: Mesh, chains: dict[str, np.ndarray]) -> np.ndarray:

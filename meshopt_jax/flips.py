@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import Mesh, signed_areas_host
+from .mesh import Mesh, radius_ratios_host, signed_areas_host
 
 __all__ = ["interior_edges", "flip_edges"]
 
@@ -18,7 +18,6 @@ __all__ = ["interior_edges", "flip_edges"]
 def interior_edges(triangles: np.ndarray) -> tuple[np.ndarray, ...]:
     """Each interior edge once: ``(t1, k1, t2, k2)``, triangle t1's edge k1 (from corner k1
     to k1 + 1) is triangle t2's edge k2 (host)."""
-    m = len(triangles)
     a = triangles.reshape(-1)
     b = np.roll(triangles, -1, axis=1).reshape(-1)
     key = np.minimum(a, b).astype(np.int64) * (int(triangles.max()) + 1) + np.maximum(a, b)
@@ -26,24 +25,16 @@ def interior_edges(triangles: np.ndarray) -> tuple[np.ndarray, ...]:
     ks = key[order]
     pair = np.flatnonzero(ks[1:] == ks[:-1])
     h1, h2 = order[pair], order[pair + 1]
-    del m
     return h1 // 3, h1 % 3, h2 // 3, h2 % 3
 
 
-def _opposite_cos_sum_violation(p: np.ndarray, tri: np.ndarray, t: np.ndarray, k: np.ndarray) -> np.ndarray:
+def _opposite_angle(p: np.ndarray, tri: np.ndarray, t: np.ndarray, k: np.ndarray) -> np.ndarray:
     """Angle at the corner opposite edge k of triangle t (radians)."""
     o = tri[t, (k + 2) % 3]
     u = p[tri[t, k]] - p[o]
     v = p[tri[t, (k + 1) % 3]] - p[o]
     cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
     return np.arctan2(np.abs(cross), np.sum(u * v, axis=1))
-
-
-def _q(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    c = p[tri]
-    h = np.linalg.norm(c - np.roll(c, -1, axis=1), axis=2)
-    s = signed_areas_host(p, tri)
-    return 16.0 * s * np.abs(s) / np.maximum(h.sum(1) * h.prod(1), 1e-300)
 
 
 def flip_edges(
@@ -72,7 +63,7 @@ def flip_edges(
     total = 0
     for _ in range(max_rounds):
         t1, k1, t2, k2 = interior_edges(tri)
-        angle = _opposite_cos_sum_violation(p, tri, t1, k1) + _opposite_cos_sum_violation(p, tri, t2, k2)
+        angle = _opposite_angle(p, tri, t1, k1) + _opposite_angle(p, tri, t2, k2)
         a, b = tri[t1, k1], tri[t1, (k1 + 1) % 3]
         c, d = tri[t1, (k1 + 2) % 3], tri[t2, (k2 + 2) % 3]
         new1 = np.stack([a, d, c], axis=1)
@@ -80,7 +71,8 @@ def flip_edges(
         if criterion == "delaunay":
             gain = angle - np.pi
         else:
-            gain = np.minimum(_q(p, new1), _q(p, new2)) - np.minimum(_q(p, tri[t1]), _q(p, tri[t2]))
+            after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
+            gain = after - np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
         cand = gain > tol
         if keep:
             key = np.minimum(a, b) * n + np.maximum(a, b)

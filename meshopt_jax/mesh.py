@@ -13,7 +13,7 @@ import jax
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-__all__ = ["Mesh", "signed_areas_host", "hilbert_index"]
+__all__ = ["Mesh", "signed_areas_host", "radius_ratios_host", "hilbert_index"]
 
 
 def signed_areas_host(
@@ -27,6 +27,19 @@ def signed_areas_host(
     d1 = p[:, 1] - p[:, 0]
     d2 = p[:, 2] - p[:, 0]
     return 0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+
+
+def radius_ratios_host(
+    points: Float[np.ndarray, "n 2"], triangles: Int[np.ndarray, "m 3"]
+) -> Float[np.ndarray, " m"]:
+    """Radius ratio q = 16 s |s| / (P h21 h32 h13) on the host (eqs. 5-3, 5-7, 5-8).
+
+    Negative for an inverted triangle, like ``geometry.radius_ratio``.
+    """
+    c = points[triangles]
+    h = np.linalg.norm(c - np.roll(c, -1, axis=1), axis=2)
+    s = signed_areas_host(points, triangles)
+    return 16.0 * s * np.abs(s) / np.maximum(h.sum(1) * h.prod(1), 1e-300)
 
 
 def hilbert_index(points: Float[np.ndarray, "n 2"], order: int = 16) -> Int[np.ndarray, " n"]:

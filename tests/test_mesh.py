@@ -100,3 +100,17 @@ def test_mesh_is_a_pytree(random_mesh):
     assert len(leaves) == 2  # fixed is None
     moved = jax.tree_util.tree_map(lambda x: x, mesh)
     np.testing.assert_array_equal(moved.points, mesh.points)
+
+
+def test_host_radius_ratio_matches_the_jax_one(random_mesh):
+    from meshopt_jax import geometry
+    from meshopt_jax.mesh import radius_ratios_host
+
+    mesh = random_mesh(200, seed=5)
+    np.testing.assert_allclose(
+        radius_ratios_host(mesh.points, mesh.triangles),
+        geometry.radius_ratio(geometry.corners(mesh.points, mesh.triangles)),
+        rtol=1e-12,
+    )
+    flipped = mesh.triangles[:, [0, 2, 1]]
+    assert (radius_ratios_host(mesh.points, flipped) < 0).all()
