@@ -79,19 +79,18 @@ class MeshResult:
 class _Modes:
     gradient: str  # "exact" | "thesis": f3's crossing points (fit.fit_energy)
     size_gradient: str  # "exact" | "thesis": scl at the centroid (sizing.sample_scl)
-    with_fit: bool
-    sliding: bool  # y = (points, s): some vertices move along curves by arc length s
+    with_fit: bool  # False only when there are no curves
 
 
-def _positions(y, frame, sliding: bool):
-    """Scaled vertex positions from the variables (traced).
+def _positions(y, frame):
+    """Scaled vertex positions from the variables ``y = (points, s)`` (traced).
 
     Fixed vertices keep their start position (the thesis's mask on the gradient, 5-3);
-    sliding vertices sit on the curve polylines at arc length s.
+    sliding vertices sit on the curve polylines at arc length s. Every stage uses this
+    one form (padding entries of s point past the last vertex and are dropped), so one
+    compiled solve serves stage 1, stage 2 and the snapped polish.
     """
     y_start, fixed, slide = frame
-    if not sliding:
-        return jnp.where(fixed[:, None], y_start, y)
     xy, s = y
     points = jnp.where(fixed[:, None], y_start, xy)
     s = jnp.clip(s, slide["lo"], slide["hi"])
@@ -99,7 +98,7 @@ def _positions(y, frame, sliding: bool):
         [jnp.interp(s, slide["knots"], slide["knot_xy"][:, 0]), jnp.interp(s, slide["knots"], slide["knot_xy"][:, 1])],
         axis=1,
     )
-    return points.at[slide["index"]].set(on_curve)
+    return points.at[slide["index"]].set(on_curve, mode="drop")
 
 
 @functools.lru_cache(maxsize=32)
@@ -113,7 +112,7 @@ def _energy_parts(modes: _Modes):
 
     def parts(y, args):
         frame, triangles, grid, origin, spacing, scale, weights, polygons = args
-        points = _positions(y, frame, modes.sliding)
+        points = _positions(y, frame)
         di, q = geometry.inscribed_diameter_and_ratio(points, triangles)
         centre = geometry.centroids(geometry.corners(points, triangles))
         scl = sizing.sample_scl(grid, origin, spacing, centre * scale, modes.size_gradient) / scale
@@ -178,6 +177,50 @@ class _Run:
         self.flips = 0
         self.flip_criterion = "quality"
         self.keep_meshes = False
+        self.poly_bucket = 64  # never shrinks within a run: one compiled solve serves all rounds
+        self.with_fit = False
+        self.knots = (np.array([0.0, 1.0]), np.zeros((2, 2)))
+        self.slide_bucket = 64
+
+    def set_curves(self, curves: Sequence[Curve], size: sizing.SizeField, with_fit: bool) -> None:
+        """Arc-length knots of the curves (solver units) and a slide bucket that fits them."""
+        self.with_fit = bool(curves) and with_fit
+        if not curves:
+            return
+        scaled = [_scaled_curve(c, self.scale) for c in curves]
+        base = conform.slide_parameters(np.zeros((1, 2)), scaled, {}, np.zeros(1, bool))
+        self.knots = (base["knots"], base["knot_xy"])
+        # About one vertex per local edge length along every curve, with room to spare.
+        est = sum(c.length / (np.sqrt(3.0) * float(size.sample(c.points).min())) for c in curves)
+        self.slide_bucket = crossings._bucket(int(1.5 * est) + 1, 64)
+
+    def polygons(self, y: np.ndarray, curves) -> crossings.Polygons:
+        """The crossing search on the current mesh, in solver units, padded to the run's bucket."""
+        mesh = self.mesh(y)
+        polys = crossings.curve_polygons(mesh, curves, min_bucket=self.poly_bucket)
+        if polys.n_segments > self.poly_bucket or (self.poly_bucket == 64 and 4 * polys.n_used_segments > polys.n_segments):
+            # Room to grow fourfold: the crossings multiply once the vertices seeded on the
+            # curves move off them, and a bigger bucket would mean another compilation.
+            polys = crossings.curve_polygons(mesh, curves, min_bucket=crossings._bucket(4 * polys.n_used_segments, 64))
+        self.poly_bucket = max(self.poly_bucket, polys.n_segments)
+        return _scaled(polys, 1.0 / self.scale)
+
+    def _slide(self, n: int, slide: dict | None) -> tuple[dict, np.ndarray]:
+        """Padded slide arrays (index n marks padding) and the initial s."""
+        k = 0 if slide is None else len(slide["index"])
+        self.slide_bucket = crossings._bucket(k, self.slide_bucket)
+        pad = self.slide_bucket - k
+        knots, knot_xy = self.knots
+        zero = np.full(pad, knots[0])
+        arrays = {
+            "knots": knots,
+            "knot_xy": knot_xy,
+            "index": np.r_[slide["index"] if k else np.zeros(0, np.int64), np.full(pad, n)].astype(np.int64),
+            "lo": np.r_[slide["lo"] if k else zero[:0], zero],
+            "hi": np.r_[slide["hi"] if k else zero[:0], zero],
+        }
+        s0 = np.r_[slide["s"] if k else zero[:0], zero]
+        return arrays, s0
 
     def mesh(self, y: np.ndarray) -> Mesh:
         return Mesh(y * self.scale, self.tri)
@@ -202,12 +245,12 @@ class _Run:
 
     def run(self, stage: str, rnd: int, y: np.ndarray, fixed: np.ndarray, weights, polygons, slide=None) -> SolveOutcome:
         """One inner solve from scaled points ``y``; returns the outcome with ``y`` as points."""
-        modes = _Modes(self.gradient, self.size_gradient, polygons is not None, slide is not None)
-        frame = (jnp.asarray(y), jnp.asarray(fixed), None if slide is None else {k: jnp.asarray(v) for k, v in slide.items() if k != "s"})
-        y0 = y if slide is None else (y, slide["s"])
+        modes = _Modes(self.gradient, self.size_gradient, self.with_fit)
+        arrays, s0 = self._slide(len(y), slide)
+        frame = (jnp.asarray(y), jnp.asarray(fixed), {k: jnp.asarray(v) for k, v in arrays.items()})
         args = self.args(frame, weights, polygons)
-        out = solve(_energy_parts(modes), y0, args, self.options)
-        points = np.asarray(_jit_positions(modes.sliding)(out.y, frame))
+        out = solve(_energy_parts(modes), (y, s0), args, self.options)
+        points = np.asarray(_jit_positions(out.y, frame))
         out = dataclasses.replace(out, y=points)
         if not _valid(out.y, self.tri):
             # The guard should make this impossible; never hand back a tangled mesh.
@@ -241,9 +284,7 @@ class _Run:
         return out
 
 
-@functools.lru_cache(maxsize=4)
-def _jit_positions(sliding: bool):
-    return jax.jit(lambda y, frame: _positions(y, frame, sliding))
+_jit_positions = jax.jit(_positions)
 
 
 def _scaled(polys: crossings.Polygons, factor: float) -> crossings.Polygons:
@@ -336,15 +377,18 @@ def optimize(
     w1, w2, w3 = (float(w) for w in weights)
     run = _Run(mesh, size, (w1, w2, w3), options, (gradient, size_gradient), report)
     run.keep_meshes = keep_meshes
+    run.set_curves(curves, size, with_fit=w3 > 0)
     scale = run.scale
     y = mesh.points / scale
     status = "ok"
+    # Stage 1 carries the polygons with w3 = 0, so that it shares stage 2's compiled solve.
+    polys = run.polygons(y, curves) if run.with_fit else None
 
     # Stage 1 (figure 5-7): f1 + f2, box boundary fixed.
     fixed1 = mesh.fixed if fixed is None and mesh.fixed is not None else fixed
     if fixed1 is None:
         fixed1 = mesh.boundary_vertices()
-    out = run.run("stage1", 0, y, np.asarray(fixed1, bool), (w1, w2, 0.0), None)
+    out = run.run("stage1", 0, y, np.asarray(fixed1, bool), (w1, w2, 0.0), polys)
     y = out.y
     if out.result not in _USABLE:
         status = f"stage1: {out.result}"
@@ -355,17 +399,13 @@ def optimize(
     w3n = None
     signature = None
     f3_prev = np.inf
-    bucket = 64
-    if w3 > 0 and curves:
+    if run.with_fit:
         for rnd in range(max_rounds):
-            # Buckets never shrink within a run, so a round re-uses the last compiled solve.
-            polys = crossings.curve_polygons(run.mesh(y), curves, min_bucket=bucket)
-            bucket = max(bucket, polys.n_segments)
+            polys = run.polygons(y, curves)
             sig = polys.signature()
             if sig == signature:
                 break
             signature = sig
-            polys = _scaled(polys, 1.0 / scale)
             if w3n is None:
                 w3n = fit.normalised_weight(w3, fit.fit_energy_host(y, polys), w3_offset)
             out = run.run("stage2", rnd, y, fixed2, (w1, w2, w3n), polys)
@@ -395,8 +435,8 @@ def optimize(
                 slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
                 # f3 now measures the chord areas between the curve and its chain edges.
                 polys, w3p = None, 0.0
-                if w3 > 0:
-                    polys = _scaled(crossings.curve_polygons(run.mesh(points / scale), curves), 1.0 / scale)
+                if run.with_fit:
+                    polys = run.polygons(points / scale, curves)
                     # Normalised afresh (eqs. 5-19, 5-20): the chord areas are far smaller than stage 2's f3.
                     w3p = chord_weight * fit.normalised_weight(w3, fit.fit_energy_host(points / scale, polys), w3_offset)
                 out = run.run("snap", k, points / scale, fixed3, (w1, w2, w3p), polys, slide=slide)
