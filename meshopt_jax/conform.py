@@ -86,7 +86,15 @@ def _shortcut(chain: np.ndarray, mesh: Mesh, curve: Curve) -> np.ndarray:
     """
     if len(chain) < 3:
         return chain
-    tri_keys = set(map(tuple, np.sort(mesh.triangles, axis=1).tolist()))
+    n = np.int64(mesh.n_points)
+
+    def key(t):
+        t = np.sort(np.asarray(t, dtype=np.int64), axis=1)
+        return (t[:, 0] * n + t[:, 1]) * n + t[:, 2]
+
+    # Which consecutive triples are mesh triangles (vectorised; the loop below only reads).
+    triple = key(np.stack([chain[:-2], chain[1:-1], chain[2:]], axis=1))
+    is_tri = np.isin(triple, key(mesh.triangles))
     loop = _loop_points(curve)
     _, d_vertex = closest_on_polyline(mesh.points[chain], loop)
     mids = 0.5 * (mesh.points[chain[:-2]] + mesh.points[chain[2:]])
@@ -94,7 +102,9 @@ def _shortcut(chain: np.ndarray, mesh: Mesh, curve: Curve) -> np.ndarray:
     out = [int(chain[0])]
     for k in range(1, len(chain) - 1):
         a, b, c = out[-1], int(chain[k]), int(chain[k + 1])
-        if a != c and tuple(sorted((a, b, c))) in tri_keys and d_vertex[k] > d_mid[k - 1]:
+        # A dropped predecessor changes the triple; test that rare case directly.
+        tri = is_tri[k - 1] if a == chain[k - 1] else bool(np.isin(key([[a, b, c]]), key(mesh.triangles))[0])
+        if a != c and tri and d_vertex[k] > d_mid[k - 1]:
             continue
         out.append(b)
     out.append(int(chain[-1]))
