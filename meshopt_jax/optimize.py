@@ -51,6 +51,8 @@ class MeshResult:
         status: "ok", or why the best valid mesh was returned instead of a converged one.
         untrimmed: the mesh of the padded box before trimming (for plots).
         scale: the length (m) the solver coordinates were divided by (a power of two).
+        fit_before_snap: the largest curve-to-mesh distance (units of scl) after stage 2,
+            before snapping: the thesis's result.
     """
 
     mesh: Mesh
@@ -352,8 +354,9 @@ def optimize(
         gradient: "exact" (autodiff through the crossing points) or "thesis" (eqs. 5-16,
             5-17: crossing points held constant).
         size_gradient: "exact" or "thesis" (scl constant per triangle, after eq. 5-5).
-        snap: move the vertices along each curve onto it, then re-solve f1 + f2 with them
-            fixed (conforming output). ``False`` returns the thesis's result as it is.
+        snap: move the vertices along each curve onto it, then re-solve f1 + f2 (+ the chord
+            f3) with them sliding along the curve (conforming output). ``False`` returns the
+            thesis's result as it is.
         fixed: stage 1's fixed vertices; default ``mesh.fixed`` or the mesh boundary.
         polish_rounds: at most this many (solve, edge flips) rounds after snapping.
         keep_meshes: store ``points`` and ``triangles`` (metres) after each inner solve in
@@ -361,7 +364,7 @@ def optimize(
         chord_weight: the final (snapped) solve keeps f3, now the areas between the curve
             and its chord edges, at this fraction of its eq. 5-19/5-20 normalised weight:
             enough to shorten chords where the curve bends, not so much that it spoils shape.
-        progress: None (quiet), a ``logging.Logger`` or ``callback(stage, info)``.
+        progress: None (quiet), a ``logging.Logger`` or ``progress(stage, i, n, info)``.
     """
     if gradient not in ("exact", "thesis"):
         raise ValueError(f"gradient must be 'exact' or 'thesis', got {gradient!r}")
