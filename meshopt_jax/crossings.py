@@ -390,6 +390,9 @@ class _Walk:
         self.t = np.full(n, -1, dtype=np.int64)
         self.v = np.full(n, -1, dtype=np.int64)  # vertex (VERTEX) / target vertex (EDGE_RUN)
         self.lam0 = np.zeros(n)
+        # Furthest parameter reached so far: a walker never re-enters behind it, which
+        # rounding could otherwise make it do forever at a boundary vertex on the curve.
+        self.lam_in = np.zeros(n)
         self.region = np.full(n, _UNSET, dtype=np.int64)
         self.t_start = np.full(n, _UNSET, dtype=np.int64)
         self.t_end = np.full(n, _UNSET, dtype=np.int64)
@@ -445,7 +448,7 @@ class _Walk:
             self.state[c], self.v[c] = _EDGE_RUN, ahead[0]
             return
         self.emit(c, NODE_VERTEX, v, v, lam, OUTSIDE)
-        self.state[c], self.lam0[c] = _OUT, lam
+        self.state[c], self.lam0[c] = _OUT, max(lam, self.lam_in[c])
 
     def edge_run(self, c):
         w = self.v[c]
@@ -517,7 +520,7 @@ class _Walk:
             self.t[cg] = nxt
             out = nxt < 0
             self.state[cg[out]] = _OUT
-            self.lam0[cg[out]] = lam[out]
+            self.lam0[cg[out]] = np.maximum(lam[out], self.lam_in[cg[out]])
         kv = np.argmax(exit_vert, axis=1)
         for ci, vi in zip(c[has_vert], V[r[has_vert], kv[has_vert]]):
             self.vertex_exit(ci, vi)
@@ -548,7 +551,9 @@ class _Walk:
                     e = ke[x]
                     self.emit(ci, NODE_CROSSING, topo.bu[e], topo.bw[e], le[x], topo.bt[e])
                     self.state[ci], self.t[ci] = _TRI, topo.bt[e]
+                    self.lam_in[ci] = le[x]
                 else:
+                    self.lam_in[ci] = lvv[x]
                     self.depart(ci, topo.bv[kv[x]], lvv[x])
 
     def run(self, loc_t, loc_kind, loc_k):

@@ -316,3 +316,13 @@ def test_fuzz_degenerate_curves_on_a_grid(pts, closed):
         return
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
     assert np.all(tris >= 0)
+
+
+def test_curve_weaving_along_the_boundary_terminates():
+    # A curve that hugs the mesh's outer edge, crossing it by rounding-sized amounts at
+    # boundary vertices (as a snapped domain curve does after trimming).
+    mesh = _grid()
+    eps = 1e-9
+    curve = _C([[-1.0, eps], [1.0, -eps], [2.0, eps], [3.0, -eps], [4.0 + 1e-3, eps], [5.0, 0.5]])
+    P = curve_polygons(mesh, curve)
+    assert np.all(np.abs(_areas(mesh.points, P)) < 1e-6)
