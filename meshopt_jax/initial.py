@@ -316,7 +316,15 @@ def size_adapted_mesh(
         p, move = _distmesh_step(p, hp, src, dst, box, tol, pinned=pinned)
         if progress is not None:
             report("smooth", it + 1, total, {"move": move, "rebuilds": nrebuild, "seconds": time.perf_counter() - t0})
-    if tri is None or np.any(p != plast):
+    # An interior point that the smoother pressed against a box side would make a sliver
+    # with the side points there: drop it.
+    dside = np.minimum.reduce([p[:, 0] - xmin, xmax - p[:, 0], p[:, 1] - zmin, zmax - p[:, 1]])
+    crowd = (dside > tol) & (dside < 0.3 * hfun(p)) & ~pinned
+    if crowd.any():
+        p, pinned = p[~crowd], pinned[~crowd]
+        n = len(p)
+        tri = None
+    if tri is None or len(p) != len(plast) or np.any(p != plast):
         tri, _ = _triangulate(p)
     used = np.zeros(n, bool)
     used[tri.ravel()] = True

@@ -28,6 +28,10 @@ __all__ = ["MeshResult", "optimize", "mesh_model", "DEFAULT_WEIGHTS"]
 
 DEFAULT_WEIGHTS = (1.0, 15.0, 1.0)
 
+# A triangle flatter than this radius ratio counts as degenerate: the energy is +inf there,
+# so the line search never accepts a step that makes one (energies.py guards only s <= 0).
+_Q_FLOOR = 1e-6
+
 # Inner-solve outcomes after which the mesh is still a good start for the next stage.
 _USABLE = ("successful", "max_steps_reached", "nonlinear_max_steps_reached")
 
@@ -125,7 +129,7 @@ def _energy_parts(modes: _Modes):
         else:
             f3 = jnp.zeros((), points.dtype)
         total = weights[0] * f1 + weights[1] * f2 + weights[2] * f3
-        total = jnp.where(jnp.all(q > 0), total, jnp.inf)
+        total = jnp.where(jnp.all(q > _Q_FLOOR), total, jnp.inf)
         return total, f1, f2, f3
 
     return parts
