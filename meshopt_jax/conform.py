@@ -17,6 +17,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .curves import Curve
+from .flips import interior_edges
 from .mesh import Mesh, radius_ratios_host, signed_areas_host
 
 __all__ = [
@@ -134,8 +135,9 @@ def chain_edges(chain: np.ndarray) -> np.ndarray:
     return e[e[:, 0] != e[:, 1]]
 
 
-def closest_on_polyline(points: np.ndarray, poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Closest points on a polyline ``(k, 2)`` to ``points (n, 2)`` and their distances (host).
+def _project_on_polyline(points: np.ndarray, poly: np.ndarray):
+    """Closest points on a polyline ``(k, 2)`` to ``points (n, 2)``: ``(closest (n, 2),
+    distance (n,), segment (n,), t (n,))``, t in [0, 1] along that segment (host).
 
     Vectorised over all point-segment pairs in blocks (curves have at most a few thousand
     segments).
@@ -145,6 +147,8 @@ def closest_on_polyline(points: np.ndarray, poly: np.ndarray) -> tuple[np.ndarra
     ll = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
     best = np.empty_like(points)
     dist = np.full(len(points), np.inf)
+    seg = np.zeros(len(points), np.int64)
+    tt = np.zeros(len(points))
     for s in range(0, len(points), 2048):
         p = points[s : s + 2048, None, :]
         t = np.clip(np.sum((p - a) * ab, axis=2) / ll, 0.0, 1.0)
@@ -154,6 +158,14 @@ def closest_on_polyline(points: np.ndarray, poly: np.ndarray) -> tuple[np.ndarra
         rows = np.arange(len(k))
         best[s : s + 2048] = c[rows, k]
         dist[s : s + 2048] = d[rows, k]
+        seg[s : s + 2048] = k
+        tt[s : s + 2048] = t[rows, k]
+    return best, dist, seg, tt
+
+
+def closest_on_polyline(points: np.ndarray, poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points on a polyline ``(k, 2)`` to ``points (n, 2)`` and their distances (host)."""
+    best, dist, _, _ = _project_on_polyline(points, poly)
     return best, dist
 
 
@@ -278,14 +290,8 @@ def slide_parameters(
 
 def _arc_position(points: np.ndarray, loop: np.ndarray, arc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Closest points on the polyline and their arc-length positions (host)."""
-    a, b = loop[:-1], loop[1:]
-    ab = b - a
-    ll = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
-    t = np.clip(np.sum((points[:, None, :] - a) * ab, axis=2) / ll, 0.0, 1.0)
-    c = a + t[..., None] * ab
-    k = np.argmin(np.linalg.norm(points[:, None, :] - c, axis=2), axis=1)
-    rows = np.arange(len(points))
-    return c[rows, k], arc[k] + t[rows, k] * np.sqrt(ll[k])
+    best, _, seg, t = _project_on_polyline(points, loop)
+    return best, arc[seg] + t * (arc[seg + 1] - arc[seg])
 
 
 def layers(mesh: Mesh, chains: dict[str, np.ndarray]) -> np.ndarray:
@@ -329,7 +335,7 @@ def renumber_layers(layer: np.ndarray, mesh: Mesh, min_triangles: int = 3) -> np
     if not len(layer):
         return layer.astype(np.int32)
     layer = np.asarray(layer).copy()
-    t1, k1, t2, k2 = _interior_pairs(mesh.triangles)
+    t1, k1, t2, k2 = interior_edges(mesh.triangles)
     for _ in range(4):
         counts = np.bincount(layer)
         small = np.flatnonzero((counts > 0) & (counts < min_triangles))
@@ -342,12 +348,6 @@ def renumber_layers(layer: np.ndarray, mesh: Mesh, min_triangles: int = 3) -> np
             if len(a):
                 layer[mine] = np.bincount(a).argmax()
     return _by_depth(layer, mesh)
-
-
-def _interior_pairs(triangles: np.ndarray):
-    from .flips import interior_edges
-
-    return interior_edges(triangles)
 
 
 def trim(mesh: Mesh, domain: Curve) -> tuple[Mesh, np.ndarray, np.ndarray]:

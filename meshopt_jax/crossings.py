@@ -757,6 +757,11 @@ class Polygons:
     def n_crossings(self) -> int:
         return int(np.count_nonzero(np.asarray(self.mask) & (np.asarray(self.kind) == NODE_CROSSING)))
 
+    def scaled(self, factor: float) -> "Polygons":
+        """The same polygons with the fixed coordinates (curve points) multiplied by
+        ``factor``, for an energy evaluated in scaled coordinates (host)."""
+        return dataclasses.replace(self, a=np.asarray(self.a) * factor, b=np.asarray(self.b) * factor)
+
     def signature(self) -> str:
         """A digest of the discrete structure (host): triangles crossed, edges, closing vertices.
 

@@ -90,10 +90,7 @@ def f3_gradients(mesh, curves, *, scale: float | None = None, polygons=None):
         scale = _length_scale(points, triangles, None)
     if polygons is None:
         polygons = curve_polygons((points, triangles), curves)
-    import dataclasses
-
-    polys = dataclasses.replace(polygons, a=np.asarray(polygons.a) / scale, b=np.asarray(polygons.b) / scale)
-    f3, ge, gt = _f3_grads()(jnp.asarray(points / scale), polys)
+    f3, ge, gt = _f3_grads()(jnp.asarray(points / scale), polygons.scaled(1.0 / scale))
     return float(f3), np.asarray(ge), np.asarray(gt)
 
 

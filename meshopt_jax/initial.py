@@ -38,6 +38,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
+from .mesh import signed_areas_host
+
 __all__ = ["initial_mesh", "size_adapted_mesh"]
 
 SQRT3 = float(np.sqrt(3.0))
@@ -186,14 +188,9 @@ def _triangulate(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return _orient_clean(p, simp), bars
 
 
-def _signed_area(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
-    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
-
-
 def _orient_clean(p: np.ndarray, tri: np.ndarray, rtol: float = 1e-10) -> np.ndarray:
     """Host: flip clockwise triangles, drop triangles with area below rtol * (longest edge)^2."""
-    s = _signed_area(p, tri)
+    s = signed_areas_host(p, tri)
     flip = s < 0
     tri = tri.copy()
     tri[flip] = tri[flip][:, [0, 2, 1]]

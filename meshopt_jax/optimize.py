@@ -209,7 +209,7 @@ class _Run:
             # curves move off them, and a bigger bucket would mean another compilation.
             polys = crossings.curve_polygons(mesh, curves, min_bucket=crossings._bucket(4 * polys.n_used_segments, 64))
         self.poly_bucket = max(self.poly_bucket, polys.n_segments)
-        return _scaled(polys, 1.0 / self.scale)
+        return polys.scaled(1.0 / self.scale)
 
     def _slide(self, n: int, slide: dict | None) -> tuple[dict, np.ndarray]:
         """Padded slide arrays (index n marks padding) and the initial s."""
@@ -291,11 +291,6 @@ class _Run:
 
 
 _jit_positions = jax.jit(_positions)
-
-
-def _scaled(polys: crossings.Polygons, factor: float) -> crossings.Polygons:
-    """The polygons with their fixed coordinates (curve points) in solver units."""
-    return dataclasses.replace(polys, a=np.asarray(polys.a) * factor, b=np.asarray(polys.b) * factor)
 
 
 def _scaled_curve(curve: Curve, scale: float) -> Curve:

@@ -260,21 +260,14 @@ class QualityReport(dict):
         return "\n".join(f"{k:<{width}}  {v:>{vwidth}}" for k, v in rows)
 
 
-def _fit_energy(mesh: Mesh, curves: Sequence[Curve]):
-    """f3 of the mesh against the curves, or None where crossings/fit are unavailable."""
+def _fit_energy(mesh: Mesh, curves: Sequence[Curve]) -> float:
+    """f3 of the mesh against the curves (eq. 5-15), in m^4, on the host."""
     if not curves:
         return 0.0
-    try:
-        from .crossings import curve_polygons
-        from .fit import fit_energy
-    except ImportError:
-        # TODO: f3 = fit.fit_energy(mesh.points, crossings.curve_polygons(mesh, curves))
-        # once crossings.py and fit.py exist.
-        return None
-    import jax.numpy as jnp
+    from .crossings import curve_polygons
+    from .fit import fit_energy_host
 
-    polygons = curve_polygons(mesh, list(curves))
-    return float(fit_energy(jnp.asarray(mesh.points), polygons))
+    return fit_energy_host(mesh.points, curve_polygons(mesh, list(curves)))
 
 
 def _percentile(x: np.ndarray, p: float) -> float:
@@ -302,7 +295,7 @@ def quality_report(
     * ``angles``: ``min``, ``p1`` (1st percentile of all angles), ``max``;
     * ``q`` (radius ratio 2 di / do): ``min``, ``p1``, ``mean``, ``frac_below_0.5``;
     * ``di_over_scl`` (scl at the centroids): ``min``, ``p5``, ``p50``, ``p95``;
-    * ``f1``, ``f2`` (eqs. 5-5, 5-8), ``f3`` (eq. 5-15, None where unavailable);
+    * ``f1``, ``f2`` (eqs. 5-5, 5-8), ``f3`` (eq. 5-15, m^4);
     * ``curves``: per curve name (``curve<i>`` when unnamed) the dict of `curve_distances`;
     * ``time_step``: ``dt`` (s), ``C``, ``min_di_over_vp`` (s), ``dt_element`` (s).
 
