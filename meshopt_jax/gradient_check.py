@@ -70,10 +70,12 @@ def _points_triangles(mesh):
 
 
 def _length_scale(points, triangles, size) -> float:
-    """The length the coordinates are divided by: as optimize (median scl at the vertices),
-    or the RMS edge length without a size field."""
+    """The length the coordinates are divided by: the optimiser's (a power of two near the
+    median scl at the vertices), or the RMS edge length without a size field."""
     if size is not None:
-        return float(np.median(size.sample(points)))
+        from .optimize import solver_scale
+
+        return solver_scale(size, points)
     c = points[triangles]
     e = c[:, [1, 2, 0]] - c
     return float(np.sqrt(np.mean(np.sum(e * e, axis=-1))))

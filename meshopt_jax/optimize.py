@@ -149,6 +149,15 @@ def _reporter(progress) -> Callable[[str, dict], None]:
     return lambda stage, info: progress(stage, info.get("round", 0), info.get("rounds", 1), info)
 
 
+def solver_scale(size: sizing.SizeField, points: np.ndarray) -> float:
+    """The length (m) the solver divides coordinates by (host).
+
+    A power of two near the median target size at the vertices: scaling is then exact in
+    floating point, so fixed vertices come back bit for bit.
+    """
+    return float(2.0 ** np.round(np.log2(np.median(size.sample(points)))))
+
+
 def _check_inputs(model, curves: Sequence[Curve], weights) -> tuple[Curve, list[Curve]]:
     if len(weights) != 3 or any(not np.isfinite(w) or w < 0 for w in weights):
         raise ValueError(f"weights must be three finite numbers >= 0, got {tuple(weights)}")
@@ -170,9 +179,7 @@ class _Run:
 
     def __init__(self, mesh: Mesh, size: sizing.SizeField, weights, options, modes, report):
         self.tri = np.asarray(mesh.triangles)  # current connectivity; edge flips change it
-        # A power of two near the median target size: scaling is then exact in floating
-        # point, so fixed vertices come back bit for bit.
-        self.scale = float(2.0 ** np.round(np.log2(np.median(size.sample(mesh.points)))))
+        self.scale = solver_scale(size, mesh.points)
         self.grid, self.origin, self.spacing = size.jax_arrays()
         self.weights = weights
         self.options = options
