@@ -175,7 +175,6 @@ def _cmd_quality(args) -> int:
     path = Path(args.mesh)
     if not path.exists():
         raise UserError(f"mesh file not found: {path}")
-    args.velocity = args.velocity
     model, curves, scaleref, size, _ = _load_problem(args)
     mesh, _, _ = io.read_mesh(path)
     report = quality.quality_report(mesh, model, curves, size=size, scaleref=scaleref)

@@ -33,35 +33,19 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
 from .mesh import signed_areas_host
+from .progress import ProgressFn, reporter
 
 __all__ = ["initial_mesh", "size_adapted_mesh"]
 
 SQRT3 = float(np.sqrt(3.0))
 
-ProgressFn = Callable[[str, int, int, dict], Any]
-
-
 def _reporter(progress: ProgressFn | logging.Logger | None) -> ProgressFn:
-    """Host: a uniform ``progress(stage, i, n, info)`` from a callback, a logger or None."""
-    if progress is None:
-        return lambda stage, i, n, info: None
-    if isinstance(progress, logging.Logger):
-        logger = progress
-
-        def log(stage, i, n, info):
-            items = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in info.items())
-            logger.info("initial mesh: %s %d/%d %s", stage, i, n, items)
-
-        return log
-    if not callable(progress):
-        raise TypeError(f"progress must be a callable, a logging.Logger or None, got {progress!r}")
-    return progress
+    return reporter(progress, "initial mesh")
 
 
 def _bayer(k: int) -> np.ndarray:

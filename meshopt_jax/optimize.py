@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import logging
 import time
 from collections.abc import Callable, Sequence
 
@@ -22,6 +21,7 @@ import numpy as np
 from . import conform, crossings, energies, fit, flips, geometry, quality, sizing
 from .curves import Curve
 from .mesh import Mesh, signed_areas_host
+from .progress import reporter
 from .solvers import TRACE_COUNT, SolveOutcome, SolverOptions, solve
 
 __all__ = ["MeshResult", "optimize", "mesh_model", "DEFAULT_WEIGHTS"]
@@ -35,8 +35,6 @@ _Q_FLOOR = 1e-6
 # Inner-solve outcomes after which the mesh is still a good start for the next stage.
 _USABLE = ("successful", "max_steps_reached", "nonlinear_max_steps_reached")
 
-ProgressFn = Callable[[str, int, int, dict], None]
-"""``progress(stage, i, n, info)``: step i of n of a stage, with its figures (as initial.py)."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -139,14 +137,9 @@ def _energy_parts(modes: _Modes):
 
 
 def _reporter(progress) -> Callable[[str, dict], None]:
-    """``report(stage, info)`` from None, a logger or a ``progress(stage, i, n, info)`` callback."""
-    if progress is None:
-        return lambda stage, info: None
-    if isinstance(progress, logging.Logger):
-        return lambda stage, info: progress.info(
-            "%s: %s", stage, ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in info.items())
-        )
-    return lambda stage, info: progress(stage, info.get("round", 0), info.get("rounds", 1), info)
+    """``report(stage, info)`` on top of the shared ``progress(stage, i, n, info)``."""
+    report = reporter(progress, "optimise")
+    return lambda stage, info: report(stage, info.get("round", 0), info.get("rounds", 1), info)
 
 
 def solver_scale(size: sizing.SizeField, points: np.ndarray) -> float:
