@@ -89,14 +89,15 @@ class _Modes:
 def _positions(y, frame):
     """Scaled vertex positions from the variables ``y = (points, s)`` (traced).
 
-    Fixed vertices keep their start position (the thesis's mask on the gradient, 5-3);
-    sliding vertices sit on the curve polylines at arc length s. Every stage uses this
-    one form (padding entries of s point past the last vertex and are dropped), so one
-    compiled solve serves stage 1, stage 2 and the snapped polish.
+    Free vertices are ``xy * vscale`` (the preconditioner of ``_Run``); fixed vertices keep
+    their start position (the thesis's mask on the gradient, 5-3); sliding vertices sit on
+    the curve polylines at arc length s. Every stage uses this one form (padding entries
+    of s point past the last vertex and are dropped), so one compiled solve serves stage 1,
+    stage 2 and the snapped polish.
     """
-    y_start, fixed, slide = frame
+    y_start, fixed, slide, vscale = frame
     xy, s = y
-    points = jnp.where(fixed[:, None], y_start, xy)
+    points = jnp.where(fixed[:, None], y_start, xy * vscale[:, None])
     s = jnp.clip(s, slide["lo"], slide["hi"])
     on_curve = jnp.stack(
         [jnp.interp(s, slide["knots"], slide["knot_xy"][:, 0]), jnp.interp(s, slide["knots"], slide["knot_xy"][:, 1])],
@@ -187,6 +188,12 @@ class _Run:
         self.with_fit = False
         self.knots = (np.array([0.0, 1.0]), np.zeros((2, 2)))
         self.slide_bucket = 64
+        # Diagonal preconditioner: each vertex's variables are its scaled coordinates divided
+        # by its local target size (relative to the median). The energies are scale-free per
+        # triangle, so their curvature in a vertex's coordinates goes as 1 / scl^2; dividing
+        # it out evens the conditioning across a graded mesh (fewer L-BFGS steps for the same
+        # energy on model2, whose scl varies threefold).
+        self.vscale = size.sample(np.asarray(mesh.points)) / self.scale
 
     def set_curves(self, curves: Sequence[Curve], size: sizing.SizeField, with_fit: bool) -> None:
         """Arc-length knots of the curves (solver units) and a slide bucket that fits them."""
@@ -253,9 +260,9 @@ class _Run:
         """One inner solve from scaled points ``y``; returns the outcome with ``y`` as points."""
         modes = _Modes(self.gradient, self.size_gradient, self.with_fit)
         arrays, s0 = self._slide(len(y), slide)
-        frame = (jnp.asarray(y), jnp.asarray(fixed), {k: jnp.asarray(v) for k, v in arrays.items()})
+        frame = (jnp.asarray(y), jnp.asarray(fixed), {k: jnp.asarray(v) for k, v in arrays.items()}, jnp.asarray(self.vscale))
         args = self.args(frame, weights, polygons)
-        out = solve(_energy_parts(modes), (y, s0), args, self.options)
+        out = solve(_energy_parts(modes), (y / self.vscale[:, None], s0), args, self.options)
         points = np.asarray(_jit_positions(out.y, frame))
         out = dataclasses.replace(out, y=points)
         if not _valid(out.y, self.tri):

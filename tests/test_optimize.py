@@ -88,8 +88,11 @@ def test_exact_and_thesis_modes_differ(small_runs):
     b = [h for h in runs["thesis"].history if h["stage"] == "stage2"]
     assert a and b
     assert a[0]["f3"] != b[0]["f3"]
-    # Same stage 1 (f3 plays no part there).
-    np.testing.assert_allclose(runs["exact"].history[0]["total"], runs["thesis"].history[0]["total"])
+    # Same stage 1 (f3 plays no part there), up to round-off: the two compiled programs
+    # sum the gradient in different orders, which can end the solve a step apart.
+    ea, eb = (np.asarray(runs[m].history[0]["total"]) for m in ("exact", "thesis"))
+    np.testing.assert_allclose(ea[:50], eb[:50], rtol=1e-6)
+    np.testing.assert_allclose(ea[-1], eb[-1], rtol=1e-5)
 
 
 def test_compilations_stay_bounded(small_runs):
