@@ -1,9 +1,10 @@
-"""Edge flips (host, NumPy): restore the Delaunay property after the vertices moved.
+"""Edge flips (host, NumPy): repair the connectivity after the vertices moved.
 
 The optimiser moves vertices but keeps the connectivity, so triangles that the curve
-fitting stretched stay stretched. Flipping each interior edge whose two opposite angles
-sum to more than pi (the Delaunay test) recovers their shape; edges that represent a
-curve are never flipped. Flips are done in rounds of independent edges, vectorised.
+fitting stretched stay stretched, and vertices with too many or too few triangles keep
+their badly shaped fans. Flipping interior edges (by the Delaunay test, by shape, or by
+valence) repairs both; edges that represent a curve are never flipped. Flips are done in
+rounds of independent edges, vectorised.
 """
 
 from __future__ import annotations
@@ -13,6 +14,13 @@ import numpy as np
 from .mesh import Mesh, radius_ratios_host, signed_areas_host
 
 __all__ = ["interior_edges", "flip_edges"]
+
+# The "valence" criterion: a flip may not leave the pair's smaller q below this floor
+# (never a new sliver, even one better than the old) or below this fraction of what it was; a gain of 0.1 in q counts as much as one unit of
+# valence deviation. Chosen on the built-in models (model2: q mean 0.963 -> 0.965).
+_VALENCE_Q_FLOOR = 0.5
+_VALENCE_Q_KEEP = 0.8
+_VALENCE_Q_WEIGHT = 10.0
 
 
 def interior_edges(triangles: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -47,12 +55,15 @@ def flip_edges(
     """Flip interior edges until no flip helps; return ``(mesh, n_flips)``.
 
     ``criterion="delaunay"`` flips an edge whose opposite angles sum to more than pi;
-    ``"quality"`` flips where the smaller radius ratio q of the two triangles grows.
+    ``"quality"`` flips where the smaller radius ratio q of the two triangles grows;
+    ``"valence"`` flips where the triangle counts at the four vertices come closer to those
+    of an equilateral mesh (6 around an inner vertex, 3 on each side of a straight curve),
+    with the change of q as a secondary term and a floor on q (see ``_valence_gain``).
     ``protected`` is a ``(k, 2)`` array of edges (vertex pairs) that must stay. The number
     of triangles does not change, so a jitted energy keyed on shapes is reused.
     """
-    if criterion not in ("delaunay", "quality"):
-        raise ValueError(f"criterion must be 'delaunay' or 'quality', got {criterion!r}")
+    if criterion not in ("delaunay", "quality", "valence"):
+        raise ValueError(f"criterion must be 'delaunay', 'quality' or 'valence', got {criterion!r}")
     p = mesh.points
     tri = np.array(mesh.triangles, dtype=np.int64)
     n = len(p)
@@ -61,6 +72,7 @@ def flip_edges(
         pe = np.sort(np.asarray(protected, dtype=np.int64), axis=1)
         keep = set((pe[:, 0] * n + pe[:, 1]).tolist())
     total = 0
+    region = None
     for _ in range(max_rounds):
         t1, k1, t2, k2 = interior_edges(tri)
         angle = _opposite_angle(p, tri, t1, k1) + _opposite_angle(p, tri, t2, k2)
@@ -70,6 +82,10 @@ def flip_edges(
         new2 = np.stack([d, b, c], axis=1)
         if criterion == "delaunay":
             gain = angle - np.pi
+        elif criterion == "valence":
+            if region is None:
+                region = _regions(tri, keep, n)
+            gain = _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2)
         else:
             after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
             gain = after - np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
@@ -86,8 +102,15 @@ def flip_edges(
         idx = idx[np.argsort(-gain[idx], kind="stable")]
         used = np.zeros(len(tri), bool)
         chosen = []
+        vused = np.zeros(n, bool)
         for e in idx.tolist():
             if not used[t1[e]] and not used[t2[e]]:
+                if criterion == "valence":
+                    # the gain counts each vertex's triangles: keep the four vertices apart too
+                    quad = (a[e], b[e], c[e], d[e])
+                    if vused[list(quad)].any():
+                        continue
+                    vused[list(quad)] = True
                 used[t1[e]] = used[t2[e]] = True
                 chosen.append(e)
         chosen = np.asarray(chosen)
@@ -95,3 +118,49 @@ def flip_edges(
         tri[t2[chosen]] = new2[chosen]
         total += len(chosen)
     return Mesh(p, tri, mesh.fixed), total
+
+
+def _regions(tri: np.ndarray, keep: set, n: int) -> np.ndarray:
+    """Region per triangle: connected components across the edges that are not protected
+    (host). A flip never crosses a protected edge, so the labels stay valid."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    t1, k1, t2, _ = interior_edges(tri)
+    a, b = tri[t1, k1], tri[t1, (k1 + 1) % 3]
+    open_ = np.ones(len(t1), bool)
+    if keep:
+        open_ = ~np.isin(np.minimum(a, b) * n + np.maximum(a, b), np.fromiter(keep, np.int64))
+    m = len(tri)
+    graph = coo_matrix((np.ones(int(open_.sum())), (t1[open_], t2[open_])), shape=(m, m))
+    return connected_components(graph, directed=False)[1]
+
+
+def _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2) -> np.ndarray:
+    """Decrease of sum (count - target)^2 over the quad's four vertices if the edge is
+    flipped; -inf where the flip would cost too much shape (host).
+
+    count: triangles at a vertex on the flipped edge's side of the protected (curve) edges;
+    target: their angle sum over 60 degrees (6 inside, 3 on each side of a straight curve
+    or on a straight boundary), the count of an equilateral mesh. Flipping (a, b) to (c, d)
+    takes one triangle from a and b and gives one to c and d.
+    """
+    n_reg = int(region.max()) + 1
+    key = tri.astype(np.int64) * n_reg + region[:, None]
+    size = len(p) * n_reg
+    count = np.bincount(key.ravel(), minlength=size).astype(float)
+    ang = np.zeros(size)
+    for k in range(3):
+        u = p[tri[:, (k + 1) % 3]] - p[tri[:, k]]
+        v = p[tri[:, (k + 2) % 3]] - p[tri[:, k]]
+        cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+        ang += np.bincount(key[:, k], np.arctan2(np.abs(cross), np.sum(u * v, axis=1)), minlength=size)
+    dev = count - ang / (np.pi / 3.0)
+    r = region[t1].astype(np.int64)
+    da, db, dc, dd = (dev[v.astype(np.int64) * n_reg + r] for v in (a, b, c, d))
+    before = da**2 + db**2 + dc**2 + dd**2
+    after = (da - 1) ** 2 + (db - 1) ** 2 + (dc + 1) ** 2 + (dd + 1) ** 2
+    q_after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
+    q_before = np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
+    ok = q_after >= np.maximum(_VALENCE_Q_FLOOR, _VALENCE_Q_KEEP * q_before)
+    return np.where(ok, before - after + _VALENCE_Q_WEIGHT * (q_after - q_before), -np.inf)

@@ -182,7 +182,7 @@ class _Run:
         self.history: list[dict] = []
         self.compiles_at_start = TRACE_COUNT["energy"]
         self.flips = 0
-        self.flip_criterion = "quality"
+        self.flip_criterion = "valence"
         self.keep_meshes = False
         self.poly_bucket = 64  # never shrinks within a run: one compiled solve serves all rounds
         self.with_fit = False

@@ -18,8 +18,14 @@ def test_a_bad_diagonal_is_flipped(criterion):
     assert radius_ratios_host(mesh.points, mesh.triangles).min() > radius_ratios_host(QUAD, LONG).min()
 
 
-def test_protected_edges_stay():
-    mesh, n = flip_edges(Mesh(QUAD, LONG), protected=np.array([[2, 0]]))
+def test_valence_flips_make_no_sliver():
+    # The other diagonal is still a sliver (q < 0.5): the valence criterion leaves it.
+    assert flip_edges(Mesh(QUAD, LONG), criterion="valence")[1] == 0
+
+
+@pytest.mark.parametrize("criterion", ["delaunay", "quality"])
+def test_protected_edges_stay(criterion):
+    mesh, n = flip_edges(Mesh(QUAD, LONG), protected=np.array([[2, 0]]), criterion=criterion)
     assert n == 0
     np.testing.assert_array_equal(mesh.triangles, LONG)
 
@@ -46,3 +52,42 @@ def test_delaunay_mesh_needs_no_flip_and_scrambled_one_is_repaired():
     repaired, n = flip_edges(Mesh(pts, bad))
     assert n >= len(done) // 2
     assert sorted(map(tuple, np.sort(repaired.triangles, 1).tolist())) == sorted(map(tuple, np.sort(mesh.triangles, 1).tolist()))
+
+
+def _lattice(nx=12, nz=10):
+    """An equilateral lattice: 6 triangles around inner vertices, 3 along the straight top
+    and bottom (the valence criterion's targets)."""
+    j, i = np.meshgrid(np.arange(nz), np.arange(nx), indexing="ij")
+    pts = np.c_[(i + 0.5 * (j % 2)).ravel(), (j * np.sqrt(3) / 2).ravel()].astype(float)
+    return Mesh(pts, Delaunay(pts).simplices, orient=True)
+
+
+def _counts(mesh):
+    return np.bincount(mesh.triangles.ravel(), minlength=mesh.n_points)
+
+
+def test_valence_flips_undo_wrong_flips_in_an_equilateral_lattice():
+    mesh = _lattice()
+    assert flip_edges(mesh, criterion="valence")[1] == 0
+    t1, k1, t2, k2 = interior_edges(mesh.triangles)
+    tri = np.array(mesh.triangles)
+    inner = ~mesh.boundary_vertices()
+    done = []
+    for e in range(0, len(t1), 13):  # a few edges apart, between inner vertices
+        a, b = tri[t1[e], k1[e]], tri[t1[e], (k1[e] + 1) % 3]
+        c, d = tri[t1[e], (k1[e] + 2) % 3], tri[t2[e], (k2[e] + 2) % 3]
+        quad = [a, b, c, d]
+        if not inner[quad].all() or any(set(quad) & set(q) for q in done):
+            continue
+        tri[t1[e]], tri[t2[e]] = [a, d, c], [d, b, c]
+        done.append(quad)
+    bad = Mesh(mesh.points, tri)
+    assert len(done) >= 3 and (_counts(bad) != _counts(mesh)).sum() == 4 * len(done)
+    repaired, n = flip_edges(bad, criterion="valence")
+    assert n == len(done)
+    # Protecting the wrongly flipped edges keeps them.
+    kept, n_kept = flip_edges(bad, protected=np.array([[q[2], q[3]] for q in done]), criterion="valence")
+    assert n_kept == 0
+    np.testing.assert_array_equal(_counts(repaired), _counts(mesh))
+    q = radius_ratios_host(repaired.points, repaired.triangles)
+    np.testing.assert_allclose(np.sort(q), np.sort(radius_ratios_host(mesh.points, mesh.triangles)))
