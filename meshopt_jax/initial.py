@@ -109,14 +109,52 @@ def _morton_order(p: np.ndarray, box, bits: int = 20) -> np.ndarray:
     return np.argsort(spread(s[:, 0]) | (spread(s[:, 1]) << np.uint64(1)), kind="stable")
 
 
-def _curve_points(curve, hfun, box) -> np.ndarray:
+def _with_stops(pts: np.ndarray, extra: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Insert the points ``extra`` that lie on the polyline ``pts`` as vertices (host).
+    Returns the new polyline and the indices of the inserted (or matched) vertices."""
+    out, idx = pts, []
+    for q in np.asarray(extra).reshape(-1, 2):
+        a, b = out[:-1], out[1:]
+        ab = b - a
+        t = np.clip(np.sum((q - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0.0, 1.0)
+        d = np.linalg.norm(a + t[:, None] * ab - q, axis=1)
+        k = int(np.argmin(d))
+        if d[k] > tol:
+            continue
+        if t[k] <= 0.0 or np.linalg.norm(out[k] - q) <= tol:
+            idx.append(k)
+        elif t[k] >= 1.0 or np.linalg.norm(out[k + 1] - q) <= tol:
+            idx.append(k + 1)
+        else:
+            out = np.insert(out, k + 1, q, axis=0)
+            idx = [i + 1 if i > k else i for i in idx] + [k + 1]
+    return out, np.asarray(idx, dtype=np.int64)
+
+
+def _junctions(curves, i: int) -> np.ndarray:
+    """Where the other curves cross or end on curve ``i`` (host)."""
+    from .conform import _intersections, _loop_points
+
+    mine = _loop_points(curves[i])
+    out = [_intersections(mine, _loop_points(c)) for j, c in enumerate(curves) if j != i]
+    return np.vstack(out) if out else np.zeros((0, 2))
+
+
+def _curve_points(curve, hfun, box, junctions=None) -> np.ndarray:
     """Host: points along a polyline at the local spacing h (integral of ds/h in equal
-    steps between its corners), inside the box. Closed curves are walked round once."""
+    steps between its corners and the ``junctions`` on it, where other curves meet it),
+    inside the box. Closed curves are walked round once."""
     from .curves import Curve
 
     pts = np.vstack([curve.points, curve.points[:1]]) if curve.closed else curve.points
-    corners = curve.corners() if isinstance(curve, Curve) and len(curve.points) > 2 else np.zeros(len(curve.points), bool)
-    keep = np.flatnonzero(corners)
+    # Curve.corners gives vertex indices (not a mask): every corner is a stop, so a vertex
+    # is seeded on it.
+    keep = curve.corners() if isinstance(curve, Curve) and len(curve.points) > 2 else np.zeros(0, np.int64)
+    if junctions is not None and len(junctions):
+        # Indices shift as junction vertices go in: mark the corners by position first.
+        corner_xy = pts[keep]
+        pts, at_junction = _with_stops(pts, junctions, 1e-9 * float(np.ptp(pts, axis=0).max() + 1.0))
+        keep = np.r_[_with_stops(pts, corner_xy, 0.0)[1], at_junction].astype(np.int64)
     stops = np.unique(np.r_[0, keep, len(pts) - 1])
     out = []
     for a, b in zip(stops[:-1], stops[1:]):
@@ -248,7 +286,11 @@ def size_adapted_mesh(
     ok = dist > 0.45 * hin
     pin = pin[ok]
     pb = _boundary_points(box, hfun)
-    pc = np.concatenate([_curve_points(c, hfun, box) for c in curves]) if len(curves) else np.zeros((0, 2))
+    pc = (
+        np.concatenate([_curve_points(c, hfun, box, _junctions(curves, i)) for i, c in enumerate(curves)])
+        if len(curves)
+        else np.zeros((0, 2))
+    )
     if len(pc):
         # Curve points too close to the box or to each other (where curves meet) go.
         hc = hfun(pc)

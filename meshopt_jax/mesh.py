@@ -114,11 +114,19 @@ class Mesh:
             t = int(np.flatnonzero(same)[0])
             raise ValueError(f"triangle {t} {tri[t].tolist()} repeats a vertex")
         if len(tri):
-            key = np.sort(tri, axis=1)
-            _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
-            if (counts > 1).any():
-                k = int(np.flatnonzero(counts > 1)[0])
-                dup = np.flatnonzero((key == key[first[k]]).all(axis=1))
+            key = np.sort(tri, axis=1).astype(np.int64)
+            # One int64 per triangle (exact while n^3 < 2^63, n < 2e6): sorting it is many
+            # times faster than np.unique over rows, which the optimiser pays per Mesh.
+            n = max(len(pts), 1)
+            flat = (key[:, 0] * n + key[:, 1]) * n + key[:, 2] if n < 2_000_000 else None
+            if flat is not None:
+                srt = np.sort(flat)
+                repeated = srt[1:][srt[1:] == srt[:-1]]
+            else:
+                uniq, counts = np.unique(key, axis=0, return_counts=True)
+                repeated = uniq[counts > 1]
+            if len(repeated):
+                dup = np.flatnonzero(flat == repeated[0]) if flat is not None else np.flatnonzero((key == repeated[0]).all(axis=1))
                 raise ValueError(
                     f"triangles {dup.tolist()} repeat the vertices {tri[dup[0]].tolist()}"
                 )

@@ -48,7 +48,7 @@ class MeshResult:
         curve_edges: curve name -> ``(k, 2)`` int32 mesh edges (vertex pairs) along it,
             in curve order.
         history: one dict per inner solve: stage, round, f1, f2, f3 and total per
-            function evaluation, steps, evaluations, result code, wall time, and the
+            function evaluation (f3 is 0 where its weight is: stage 1 does not evaluate it), steps, evaluations, result code, wall time, and the
             number of energy compilations so far.
         status: "ok", or why the best valid mesh was returned instead of a converged one.
         untrimmed: the mesh of the padded box before trimming (for plots).
@@ -106,13 +106,29 @@ def _positions(y, frame):
     return points.at[slide["index"]].set(on_curve, mode="drop")
 
 
+# Below these the floor penalty acts (q = 2 di / do, and di / scl, the time-step ratio).
+FLOOR_Q = 0.5
+FLOOR_DI = 0.5
+
+
+def _floor_penalty(q, di_scl):
+    """sum_t relu(0.5 - q_t)^2 + relu(0.5 - di_t / scl_t)^2 (beyond the thesis; traced).
+
+    f1 and f2 are means over all triangles, so at 1e5 triangles one collapsing triangle
+    barely moves them and the solver will crush one to fit a curve corner. This sum gives
+    each triangle below the floors a pull of order one whatever the mesh size, and is zero
+    for every triangle above them (a good mesh does not feel it).
+    """
+    return jnp.sum(jnp.square(jnp.maximum(FLOOR_Q - q, 0.0))) + jnp.sum(jnp.square(jnp.maximum(FLOOR_DI - di_scl, 0.0)))
+
+
 @functools.lru_cache(maxsize=32)
 def _energy_parts(modes: _Modes):
     """``parts(y, args) -> (total, f1, f2, f3)`` for one set of modes (traced).
 
     Coordinates are scaled (metres / scale); args = (frame, triangles, grid, origin,
-    spacing, scale, weights, polygons). The same function object is returned for the
-    same modes, so the compiled solve is reused.
+    spacing, scale, weights (w1, w2, w3, floor weight), polygons). The same function
+    object is returned for the same modes, so the compiled solve is reused.
     """
 
     def parts(y, args):
@@ -123,11 +139,16 @@ def _energy_parts(modes: _Modes):
         scl = sizing.sample_scl(grid, origin, spacing, centre * scale, modes.size_gradient) / scale
         f1 = energies.rms(di / scl - 1.0)
         f2 = energies.rms(1.0 - q)
+        zero = jnp.zeros((), points.dtype)
         if modes.with_fit:
-            f3 = fit.fit_energy(points, polygons, gradient=modes.gradient)
+            # Skipped at run time where w3 = 0 (stage 1, which shares this compiled solve):
+            # the polygon areas and their gradient cost about as much as f1 + f2.
+            f3 = jax.lax.cond(
+                weights[2] != 0, lambda: fit.fit_energy(points, polygons, gradient=modes.gradient), lambda: zero
+            )
         else:
-            f3 = jnp.zeros((), points.dtype)
-        total = weights[0] * f1 + weights[1] * f2 + weights[2] * f3
+            f3 = zero
+        total = weights[0] * f1 + weights[1] * f2 + weights[2] * f3 + weights[3] * _floor_penalty(q, di / scl)
         total = jnp.where(jnp.all(q > _Q_FLOOR), total, jnp.inf)
         return total, f1, f2, f3
 
@@ -183,6 +204,7 @@ class _Run:
         self.compiles_at_start = TRACE_COUNT["energy"]
         self.flips = 0
         self.flip_criterion = "valence"
+        self.floor_weight = 1.0
         self.keep_meshes = False
         self.poly_bucket = 64  # never shrinks within a run: one compiled solve serves all rounds
         self.with_fit = False
@@ -238,9 +260,9 @@ class _Run:
     def mesh(self, y: np.ndarray) -> Mesh:
         return Mesh(y * self.scale, self.tri)
 
-    def flip(self, y: np.ndarray, protected=None) -> None:
-        """Quality-improving edge flips of the current mesh, curve edges protected."""
-        mesh, n = flips.flip_edges(self.mesh(y), protected, criterion=self.flip_criterion)
+    def flip(self, y: np.ndarray, protected=None, criterion: str | None = None) -> None:
+        """Edge flips of the current mesh (the run's criterion by default), curve edges protected."""
+        mesh, n = flips.flip_edges(self.mesh(y), protected, criterion=criterion or self.flip_criterion)
         self.tri = np.asarray(mesh.triangles)
         self.flips += n
 
@@ -252,7 +274,7 @@ class _Run:
             self.origin,
             self.spacing,
             jnp.asarray(self.scale),
-            jnp.asarray(weights, dtype=jnp.float64),
+            jnp.asarray([*weights, self.floor_weight], dtype=jnp.float64),
             polygons,
         )
 
@@ -262,7 +284,10 @@ class _Run:
         arrays, s0 = self._slide(len(y), slide)
         frame = (jnp.asarray(y), jnp.asarray(fixed), {k: jnp.asarray(v) for k, v in arrays.items()}, jnp.asarray(self.vscale))
         args = self.args(frame, weights, polygons)
-        out = solve(_energy_parts(modes), (y / self.vscale[:, None], s0), args, self.options)
+        def progress(evaluations, energy):
+            self.report(stage, {"round": rnd, "evaluations": evaluations, "energy": energy})
+
+        out = solve(_energy_parts(modes), (y / self.vscale[:, None], s0), args, self.options, progress=progress, every=100)
         points = np.asarray(_jit_positions(out.y, frame))
         out = dataclasses.replace(out, y=points)
         if not _valid(out.y, self.tri):
@@ -344,6 +369,7 @@ def optimize(
     polish_rounds: int = 3,
     keep_meshes: bool = False,
     chord_weight: float = 0.1,
+    floor_weight: float = 1.0,
     progress=None,
 ) -> MeshResult:
     """Optimise any starting mesh covering the domain: the two stages, snap, trim, layers.
@@ -363,6 +389,8 @@ def optimize(
         snap: move the vertices along each curve onto it, then re-solve f1 + f2 (+ the chord
             f3) with them sliding along the curve (conforming output). ``False`` returns the
             thesis's result as it is.
+        max_steps, rtol, atol: each inner solve's step limit and optimistix's Cauchy
+            tolerances (on scaled coordinates and energy).
         fixed: stage 1's fixed vertices; default ``mesh.fixed`` or the mesh boundary.
         polish_rounds: at most this many (solve, edge flips) rounds after snapping.
         keep_meshes: store ``points`` and ``triangles`` (metres) after each inner solve in
@@ -370,8 +398,13 @@ def optimize(
         chord_weight: the final (snapped) solve keeps f3, now the areas between the curve
             and its chord edges, at this fraction of its eq. 5-19/5-20 normalised weight:
             enough to shorten chords where the curve bends, not so much that it spoils shape.
+        floor_weight: weight of the floor penalty (beyond the thesis, see
+            ``_floor_penalty``) on triangles with q or di / scl below 0.5, in every solve;
+            0 minimises the thesis's energy exactly.
         progress: None (quiet), a ``logging.Logger`` or ``progress(stage, i, n, info)``.
     """
+    if not (np.isfinite(floor_weight) and floor_weight >= 0):
+        raise ValueError(f"floor_weight must be a finite number >= 0, got {floor_weight}")
     if gradient not in ("exact", "thesis"):
         raise ValueError(f"gradient must be 'exact' or 'thesis', got {gradient!r}")
     if max_rounds < 1:
@@ -386,6 +419,7 @@ def optimize(
     w1, w2, w3 = (float(w) for w in weights)
     run = _Run(mesh, size, (w1, w2, w3), options, (gradient, size_gradient), report)
     run.keep_meshes = keep_meshes
+    run.floor_weight = float(floor_weight)
     run.set_curves(curves, size, with_fit=w3 > 0)
     scale = run.scale
     y = mesh.points / scale
@@ -440,18 +474,26 @@ def optimize(
             scaled_curves = [_scaled_curve(c, scale) for c in curves]
             slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
             fixed3 = fixed2 | at_key | (snapped & ~np.isin(np.arange(len(points)), slide["index"]))
+            w3p = None
             for k in range(polish_rounds):
                 slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
                 # f3 now measures the chord areas between the curve and its chain edges.
-                polys, w3p = None, 0.0
+                polys = None
                 if run.with_fit:
                     polys = run.polygons(points / scale, curves)
-                    # Normalised afresh (eqs. 5-19, 5-20): the chord areas are far smaller than stage 2's f3.
-                    w3p = chord_weight * fit.normalised_weight(w3, fit.fit_energy_host(points / scale, polys), w3_offset)
-                out = run.run("snap", k, points / scale, fixed3, (w1, w2, w3p), polys, slide=slide)
+                    if w3p is None:
+                        # Normalised afresh once (eqs. 5-19, 5-20): the chord areas are far
+                        # smaller than stage 2's f3. Not again in later rounds, where the
+                        # smaller f3 would raise the weight tenfold and squeeze the triangles
+                        # along the curves.
+                        w3p = chord_weight * fit.normalised_weight(w3, fit.fit_energy_host(points / scale, polys), w3_offset)
+                out = run.run("snap", k, points / scale, fixed3, (w1, w2, w3p or 0.0), polys, slide=slide)
                 points = out.y * scale
                 before = run.flips
-                run.flip(out.y, _all_chain_edges(chains))
+                # Valence flips may lower a triangle's q (to no less than 0.5) for the next
+                # solve to repair; after the last solve only flips that raise the worse q.
+                last = k == polish_rounds - 1
+                run.flip(out.y, _all_chain_edges(chains), criterion="quality" if last else None)
                 if run.flips == before:
                     break
             mesh_opt = run.mesh(points / scale)

@@ -102,25 +102,37 @@ def _compiled_solve(parts: EnergyParts, options: SolverOptions):
 
 
 _RECORDS: list[tuple[float, float, float, float]] = []
+# [callback, every]: progress(evaluations, energy) every ``every`` evaluations.
+_PROGRESS: list = [None, 1]
 
 
 def _record(total, f1, f2, f3) -> None:
     _RECORDS.append((float(total), float(f1), float(f2), float(f3)))
+    callback, every = _PROGRESS
+    if callback is not None and len(_RECORDS) % every == 0:
+        callback(len(_RECORDS), float(total))
 
 
-def solve(parts: EnergyParts, y0, energy_args, options: SolverOptions) -> SolveOutcome:
+def solve(
+    parts: EnergyParts, y0, energy_args, options: SolverOptions, progress=None, every: int = 50
+) -> SolveOutcome:
     """Minimise ``parts(y, energy_args)[0]`` from ``y0`` (host driver).
 
     ``parts`` must be the same Python object across calls for the compiled solve to be
     reused; the arrays in ``y0`` and ``energy_args`` may change as long as their shapes
-    do not.
+    do not. ``progress(evaluations, energy)``, if given, is called every ``every``
+    evaluations from the host callback that records the energy.
     """
     check_solver_size(options, sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(y0)))
     run = _compiled_solve(parts, options)
     _RECORDS.clear()
+    _PROGRESS[:] = [progress, max(1, int(every))]
     t0 = time.perf_counter()
-    y, steps, result = run(jax.tree_util.tree_map(jnp.asarray, y0), energy_args)
-    y = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(y))
+    try:
+        y, steps, result = run(jax.tree_util.tree_map(jnp.asarray, y0), energy_args)
+        y = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(y))
+    finally:
+        _PROGRESS[:] = [None, 1]
     wall = time.perf_counter() - t0
     values = list(_RECORDS)
     _RECORDS.clear()

@@ -195,3 +195,11 @@ def test_on_curves_puts_fixed_vertices_on_every_curve():
         assert (d0 < 1e-9).sum() < 0.2 * on.sum()
     q = np.asarray(geometry.radius_ratio(geometry.corners(mesh.points, mesh.triangles)))
     assert q.min() > 0 and q.mean() > 0.94
+    # A vertex on every corner of the domain and every end of an interface, and no
+    # crowding next to them (seeds are evenly spread between corners).
+    for c in ex.curves:
+        keys = c.points[c.corners()] if c.closed else c.points[[0, -1]]
+        d = np.linalg.norm(mesh.points[None, :, :] - keys[:, None, :], axis=2)
+        assert (d.min(axis=1) < 1e-9).all(), c.name
+        h = np.sqrt(3) * size.sample(keys)
+        assert (np.sort(d, axis=1)[:, 1] > 0.5 * h).all(), c.name

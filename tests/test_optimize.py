@@ -95,6 +95,13 @@ def test_exact_and_thesis_modes_differ(small_runs):
     np.testing.assert_allclose(ea[-1], eb[-1], rtol=1e-5)
 
 
+def test_stage1_skips_f3_and_stage2_evaluates_it(small_runs):
+    *_, runs = small_runs
+    hist = runs["exact"].history
+    assert hist[0]["stage"] == "stage1" and not np.any(hist[0]["f3"])
+    assert all(np.asarray(h["f3"]).max() > 0 for h in hist if h["stage"] == "stage2")
+
+
 def test_compilations_stay_bounded(small_runs):
     *_, runs = small_runs
     hist = runs["exact"].history
@@ -119,6 +126,7 @@ def test_snap_false_keeps_the_thesis_result(small_runs):
         (dict(scaleref=15.0, weights=(1.0, -1.0, 1.0)), "weights must be three finite numbers >= 0"),
         (dict(scaleref=15.0, solver="newton"), "solver must be 'lbfgs' or 'bfgs'"),
         (dict(scaleref=15.0, gradient="approx"), "gradient must be 'exact' or 'thesis'"),
+        (dict(scaleref=15.0, floor_weight=-1.0), "floor_weight must be a finite number >= 0"),
     ],
 )
 def test_bad_requests_fail_before_any_solve(kwargs, message, monkeypatch):
