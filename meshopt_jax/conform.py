@@ -27,6 +27,7 @@ __all__ = [
     "snap_to_curves",
     "layers",
     "trim",
+    "inside_domain",
     "edges_in",
     "renumber_layers",
 ]
@@ -350,15 +351,18 @@ def renumber_layers(layer: np.ndarray, mesh: Mesh, min_triangles: int = 3) -> np
     return _by_depth(layer, mesh)
 
 
+def inside_domain(mesh: Mesh, domain: Curve) -> np.ndarray:
+    """``(m,)`` bool: the triangles whose centroid lies inside the closed domain curve (host)."""
+    return Path(_loop_points(domain)).contains_points(mesh.points[mesh.triangles].mean(axis=1))
+
+
 def trim(mesh: Mesh, domain: Curve) -> tuple[Mesh, np.ndarray, np.ndarray]:
     """Remove the triangles whose centroid lies outside the closed domain curve (figure 5-9).
 
     Returns ``(mesh, kept_triangles, vertex_map)``; ``vertex_map[old]`` is the new index
     or -1 for a dropped vertex.
     """
-    centre = mesh.points[mesh.triangles].mean(axis=1)
-    inside = Path(_loop_points(domain)).contains_points(centre)
-    kept = np.flatnonzero(inside)
+    kept = np.flatnonzero(inside_domain(mesh, domain))
     if len(kept) == 0:
         raise ValueError(f"no triangle lies inside the domain curve {domain.name!r}")
     used = np.unique(mesh.triangles[kept])
@@ -374,3 +378,4 @@ def edges_in(chains: dict[str, np.ndarray], vertex_map: np.ndarray) -> dict[str,
         e = vertex_map[chain_edges(chain)]
         out[name] = e[(e >= 0).all(axis=1)].astype(np.int32)
     return out
+

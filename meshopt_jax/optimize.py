@@ -20,7 +20,7 @@ import numpy as np
 
 from . import conform, crossings, energies, fit, flips, geometry, quality, sizing
 from .curves import Curve
-from .mesh import Mesh, signed_areas_host
+from .mesh import Mesh, radius_ratios_host, signed_areas_host
 from .progress import reporter
 from .solvers import TRACE_COUNT, SolveOutcome, SolverOptions, solve
 
@@ -28,9 +28,12 @@ __all__ = ["MeshResult", "optimize", "mesh_model", "DEFAULT_WEIGHTS"]
 
 DEFAULT_WEIGHTS = (1.0, 15.0, 1.0)
 
-# A triangle flatter than this radius ratio counts as degenerate: the energy is +inf there,
-# so the line search never accepts a step that makes one (energies.py guards only s <= 0).
-_Q_FLOOR = 1e-6
+# The energy is +inf where a triangle's radius ratio is below a guard, so the line search
+# never accepts a step that makes one (energies.py guards only s <= 0). Each solve's guard
+# is the smaller of _Q_GUARD and half the worst q it starts from: no solve can take the
+# worst triangle below half of what it was (the floor penalty alone can be outweighed by
+# f3 at a domain corner), and a start that is already worse can still be solved.
+_Q_GUARD = 0.1
 
 # Inner-solve outcomes after which the mesh is still a good start for the next stage.
 _USABLE = ("successful", "max_steps_reached", "nonlinear_max_steps_reached")
@@ -111,34 +114,43 @@ FLOOR_Q = 0.5
 FLOOR_DI = 0.5
 
 
-def _floor_penalty(q, di_scl):
+def _floor_penalty(q, di_scl, mask=None):
     """sum_t relu(0.5 - q_t)^2 + relu(0.5 - di_t / scl_t)^2 (beyond the thesis; traced).
 
     f1 and f2 are means over all triangles, so at 1e5 triangles one collapsing triangle
     barely moves them and the solver will crush one to fit a curve corner. This sum gives
     each triangle below the floors a pull of order one whatever the mesh size, and is zero
-    for every triangle above them (a good mesh does not feel it).
+    for every triangle above them (a good mesh does not feel it). ``mask`` (m,) weights
+    the triangles (default all 1).
     """
-    return jnp.sum(jnp.square(jnp.maximum(FLOOR_Q - q, 0.0))) + jnp.sum(jnp.square(jnp.maximum(FLOOR_DI - di_scl, 0.0)))
+    per = jnp.square(jnp.maximum(FLOOR_Q - q, 0.0)) + jnp.square(jnp.maximum(FLOOR_DI - di_scl, 0.0))
+    return jnp.sum(per if mask is None else mask * per)
+
+
+def _masked_rms(r, mask):
+    """sqrt(sum mask r^2 / sum mask): energies.rms over the triangles that count (traced)."""
+    return energies.rms(r * jnp.sqrt(mask / jnp.mean(mask)))
 
 
 @functools.lru_cache(maxsize=32)
 def _energy_parts(modes: _Modes):
     """``parts(y, args) -> (total, f1, f2, f3)`` for one set of modes (traced).
 
-    Coordinates are scaled (metres / scale); args = (frame, triangles, grid, origin,
-    spacing, scale, weights (w1, w2, w3, floor weight), polygons). The same function
-    object is returned for the same modes, so the compiled solve is reused.
+    Coordinates are scaled (metres / scale); args = (frame, triangles, mask, grid,
+    origin, spacing, scale, weights (w1, w2, w3, floor weight, q guard), polygons); mask
+    (m,) is 1 for the triangles f1, f2 and the floor penalty count (after snapping: those
+    inside the domain) and 0 for the others, which only have to stay valid. The same
+    function object is returned for the same modes, so the compiled solve is reused.
     """
 
     def parts(y, args):
-        frame, triangles, grid, origin, spacing, scale, weights, polygons = args
+        frame, triangles, mask, grid, origin, spacing, scale, weights, polygons = args
         points = _positions(y, frame)
         di, q = geometry.inscribed_diameter_and_ratio(points, triangles)
         centre = geometry.centroids(geometry.corners(points, triangles))
         scl = sizing.sample_scl(grid, origin, spacing, centre * scale, modes.size_gradient) / scale
-        f1 = energies.rms(di / scl - 1.0)
-        f2 = energies.rms(1.0 - q)
+        f1 = _masked_rms(di / scl - 1.0, mask)
+        f2 = _masked_rms(1.0 - q, mask)
         zero = jnp.zeros((), points.dtype)
         if modes.with_fit:
             # Skipped at run time where w3 = 0 (stage 1, which shares this compiled solve):
@@ -148,8 +160,8 @@ def _energy_parts(modes: _Modes):
             )
         else:
             f3 = zero
-        total = weights[0] * f1 + weights[1] * f2 + weights[2] * f3 + weights[3] * _floor_penalty(q, di / scl)
-        total = jnp.where(jnp.all(q > _Q_FLOOR), total, jnp.inf)
+        total = weights[0] * f1 + weights[1] * f2 + weights[2] * f3 + weights[3] * _floor_penalty(q, di / scl, mask)
+        total = jnp.where(jnp.all(q > weights[4]), total, jnp.inf)
         return total, f1, f2, f3
 
     return parts
@@ -205,6 +217,7 @@ class _Run:
         self.flips = 0
         self.flip_criterion = "valence"
         self.floor_weight = 1.0
+        self.mask = None  # triangles the energy counts; None: all
         self.keep_meshes = False
         self.poly_bucket = 64  # never shrinks within a run: one compiled solve serves all rounds
         self.with_fit = False
@@ -266,15 +279,16 @@ class _Run:
         self.tri = np.asarray(mesh.triangles)
         self.flips += n
 
-    def args(self, frame, weights, polygons):
+    def args(self, frame, weights, polygons, q_guard: float = 1e-6):
         return (
             frame,
             jnp.asarray(self.tri),
+            jnp.asarray(self.mask if self.mask is not None else np.ones(len(self.tri))),
             self.grid,
             self.origin,
             self.spacing,
             jnp.asarray(self.scale),
-            jnp.asarray([*weights, self.floor_weight], dtype=jnp.float64),
+            jnp.asarray([*weights, self.floor_weight, q_guard], dtype=jnp.float64),
             polygons,
         )
 
@@ -283,7 +297,9 @@ class _Run:
         modes = _Modes(self.gradient, self.size_gradient, self.with_fit)
         arrays, s0 = self._slide(len(y), slide)
         frame = (jnp.asarray(y), jnp.asarray(fixed), {k: jnp.asarray(v) for k, v in arrays.items()}, jnp.asarray(self.vscale))
-        args = self.args(frame, weights, polygons)
+        start = np.asarray(_jit_positions((y / self.vscale[:, None], s0), frame))
+        q_guard = min(_Q_GUARD, 0.5 * float(radius_ratios_host(start, self.tri).min()))
+        args = self.args(frame, weights, polygons, q_guard)
         def progress(evaluations, energy):
             self.report(stage, {"round": rnd, "evaluations": evaluations, "energy": energy})
 
@@ -345,6 +361,19 @@ def _corner_mask(points: np.ndarray) -> np.ndarray:
             k = int(np.argmin(d))
             if d[k] <= 2 * tol:
                 mask[k] = True
+    return mask
+
+
+def _at_key_points(points: np.ndarray, curves: Sequence[Curve]) -> np.ndarray:
+    """The vertices that sit on a key point of the curves (a corner, an open curve's end,
+    a junction), as ``initial_mesh(on_curves=True)`` places them (host)."""
+    mask = np.zeros(len(points), bool)
+    keys = conform._key_points(curves) if curves else np.zeros((0, 2))
+    if len(keys):
+        from scipy.spatial import cKDTree
+
+        d, k = cKDTree(points).query(keys)
+        mask[k[d <= 1e-9 * float(np.ptp(points, axis=0).max())]] = True
     return mask
 
 
@@ -431,14 +460,19 @@ def optimize(
     fixed1 = mesh.fixed if fixed is None and mesh.fixed is not None else fixed
     if fixed1 is None:
         fixed1 = mesh.boundary_vertices()
-    out = run.run("stage1", 0, y, np.asarray(fixed1, bool), (w1, w2, 0.0), polys)
+    # Without snapping nothing puts a vertex back on a domain corner or a junction later,
+    # and f3's squared areas give no restoring force there (zero gradient at zero area),
+    # so the stages cut the corners: the vertices seeded on key points stay put. With
+    # snapping, the snap step takes the key points instead (measured better for shape).
+    at_keys = _at_key_points(mesh.points, curves) if not snap else np.zeros(len(y), bool)
+    out = run.run("stage1", 0, y, np.asarray(fixed1, bool) | at_keys, (w1, w2, 0.0), polys)
     y = out.y
     if out.result not in _USABLE:
         status = f"stage1: {out.result}"
     run.flip(y)
 
     # Stage 2 (figures 5-8, 5-9): all three terms, only the corners fixed.
-    fixed2 = _corner_mask(mesh.points)
+    fixed2 = _corner_mask(mesh.points) | at_keys
     w3n = None
     signature = None
     f3_prev = np.inf
@@ -487,7 +521,11 @@ def optimize(
                         # smaller f3 would raise the weight tenfold and squeeze the triangles
                         # along the curves.
                         w3p = chord_weight * fit.normalised_weight(w3, fit.fit_energy_host(points / scale, polys), w3_offset)
+                # The mesh conforms now: only the triangles inside the domain count in f1, f2
+                # (the padding outside is trimmed off and must only stay valid).
+                run.mask = conform.inside_domain(run.mesh(points / scale), domain).astype(np.float64)
                 out = run.run("snap", k, points / scale, fixed3, (w1, w2, w3p or 0.0), polys, slide=slide)
+                run.mask = None
                 points = out.y * scale
                 before = run.flips
                 # Valence flips may lower a triangle's q (to no less than 0.5) for the next

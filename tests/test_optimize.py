@@ -117,6 +117,25 @@ def test_snap_false_keeps_the_thesis_result(small_runs):
     rep = quality_report(res.mesh, model, curves, size=size)
     assert max(f["max"] for f in rep["curves"].values()) > 0.01  # not snapped
     assert res.fit_before_snap is not None
+    # From a start seeded on the curves, the vertices on the domain corners and the
+    # horizon's ends stay on them.
+    from meshopt_jax.conform import _key_points
+
+    seeded = optimize(initial_mesh(model, curves, size=size, on_curves=True), model, curves, size=size, snap=False)
+    keys = _key_points(curves)
+    d = np.linalg.norm(seeded.untrimmed.points[None, :, :] - keys[:, None, :], axis=2).min(axis=1)
+    assert len(keys) >= 6 and d.max() < 1e-9
+
+
+def test_masked_rms_is_the_rms_over_the_masked_triangles():
+    import jax.numpy as jnp
+
+    from meshopt_jax.optimize import _masked_rms
+
+    r = jnp.asarray([0.1, -0.3, 2.0, 0.5, -1.0])
+    mask = jnp.asarray([1.0, 1.0, 0.0, 1.0, 0.0])
+    np.testing.assert_allclose(float(_masked_rms(r, mask)), np.sqrt(np.mean(np.array([0.1, -0.3, 0.5]) ** 2)), rtol=1e-12)
+    np.testing.assert_allclose(float(_masked_rms(r, jnp.ones(5))), np.sqrt(np.mean(np.asarray(r) ** 2)), rtol=1e-12)
 
 
 @pytest.mark.parametrize(
