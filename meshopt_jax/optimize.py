@@ -279,7 +279,7 @@ class _Run:
         self.tri = np.asarray(mesh.triangles)
         self.flips += n
 
-    def args(self, frame, weights, polygons, q_guard: float = 1e-6):
+    def args(self, frame, weights, polygons, q_guard: float):
         return (
             frame,
             jnp.asarray(self.tri),
