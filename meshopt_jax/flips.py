@@ -16,8 +16,9 @@ from .mesh import Mesh, radius_ratios_host, signed_areas_host
 __all__ = ["interior_edges", "flip_edges"]
 
 # The "valence" criterion: a flip may not leave the pair's smaller q below this floor
-# (never a new sliver, even one better than the old) or below this fraction of what it was; a gain of 0.1 in q counts as much as one unit of
-# valence deviation. Chosen on the built-in models (model2: q mean 0.963 -> 0.965).
+# (never a new sliver, even one better than the old) or below this fraction of what it
+# was; a gain of 0.1 in q counts as much as one unit of valence deviation. Chosen on the
+# built-in models (model2: q mean 0.963 -> 0.965).
 _VALENCE_Q_FLOOR = 0.5
 _VALENCE_Q_KEEP = 0.8
 _VALENCE_Q_WEIGHT = 10.0

@@ -126,7 +126,8 @@ class Mesh:
                 uniq, counts = np.unique(key, axis=0, return_counts=True)
                 repeated = uniq[counts > 1]
             if len(repeated):
-                dup = np.flatnonzero(flat == repeated[0]) if flat is not None else np.flatnonzero((key == repeated[0]).all(axis=1))
+                same = flat == repeated[0] if flat is not None else (key == repeated[0]).all(axis=1)
+                dup = np.flatnonzero(same)
                 raise ValueError(
                     f"triangles {dup.tolist()} repeat the vertices {tri[dup[0]].tolist()}"
                 )

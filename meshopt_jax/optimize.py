@@ -51,8 +51,9 @@ class MeshResult:
         curve_edges: curve name -> ``(k, 2)`` int32 mesh edges (vertex pairs) along it,
             in curve order.
         history: one dict per inner solve: stage, round, f1, f2, f3 and total per
-            function evaluation (f3 is 0 where its weight is: stage 1 does not evaluate it), steps, evaluations, result code, wall time, and the
-            number of energy compilations so far.
+            function evaluation (f3 is 0 where its weight is: stage 1 does not evaluate
+            it), steps, evaluations, result code, wall time, and the number of energy
+            compilations so far.
         status: "ok", or why the best valid mesh was returned instead of a converged one.
         untrimmed: the mesh of the padded box before trimming (for plots).
         scale: the length (m) the solver coordinates were divided by (a power of two).
@@ -296,14 +297,17 @@ class _Run:
         """One inner solve from scaled points ``y``; returns the outcome with ``y`` as points."""
         modes = _Modes(self.gradient, self.size_gradient, self.with_fit)
         arrays, s0 = self._slide(len(y), slide)
-        frame = (jnp.asarray(y), jnp.asarray(fixed), {k: jnp.asarray(v) for k, v in arrays.items()}, jnp.asarray(self.vscale))
-        start = np.asarray(_jit_positions((y / self.vscale[:, None], s0), frame))
+        slide_arrays = {k: jnp.asarray(v) for k, v in arrays.items()}
+        frame = (jnp.asarray(y), jnp.asarray(fixed), slide_arrays, jnp.asarray(self.vscale))
+        y0 = (y / self.vscale[:, None], s0)
+        start = np.asarray(_jit_positions(y0, frame))
         q_guard = min(_Q_GUARD, 0.5 * float(radius_ratios_host(start, self.tri).min()))
         args = self.args(frame, weights, polygons, q_guard)
+
         def progress(evaluations, energy):
             self.report(stage, {"round": rnd, "evaluations": evaluations, "energy": energy})
 
-        out = solve(_energy_parts(modes), (y / self.vscale[:, None], s0), args, self.options, progress=progress, every=100)
+        out = solve(_energy_parts(modes), y0, args, self.options, progress=progress, every=100)
         points = np.asarray(_jit_positions(out.y, frame))
         out = dataclasses.replace(out, y=points)
         if not _valid(out.y, self.tri):
@@ -417,7 +421,8 @@ def optimize(
         size_gradient: "exact" or "thesis" (scl constant per triangle, after eq. 5-5).
         snap: move the vertices along each curve onto it, then re-solve f1 + f2 (+ the chord
             f3) with them sliding along the curve (conforming output). ``False`` returns the
-            thesis's result as it is.
+            thesis's result, except that vertices seeded on key points (domain corners,
+            junctions) stay there.
         max_steps, rtol, atol: each inner solve's step limit and optimistix's Cauchy
             tolerances (on scaled coordinates and energy).
         fixed: stage 1's fixed vertices; default ``mesh.fixed`` or the mesh boundary.

@@ -181,25 +181,26 @@ def test_builtin_models_reach_the_quality_bars(name):
     rep = quality_report(res.mesh, ex.model, ex.curves, size=size)
     assert res.status == "ok"
     assert q.min() >= 0.5
-    # Measured q mean: model1 0.971, model2 0.963, zigzag_smooth 0.972 (the issue asks
-    # 0.97; model2's thin layers fall short, see the optimiser issue's note).
+    # Measured q mean: model1 0.9705, model2 0.966, zigzag_smooth 0.972 (the issue asks
+    # 0.97; model2's curve-side triangles fall short, see the optimiser issue's note).
     assert q.mean() >= 0.96
     assert rep["f1"] <= 0.10
     assert di.min() >= 0.5
-    # The issue asks 0.05 scl; model2 reaches 0.070 at one domain corner (the interfaces
-    # stay within 0.025), see the optimiser issue's note.
+    # The issue asks 0.05 scl; measured 0.033 to 0.045 over the models and runs (the
+    # bound leaves room for run-to-run variation of the discrete flips).
     for fit in rep["curves"].values():
-        assert fit["max"] <= 0.08
+        assert fit["max"] <= 0.06
     assert np.median([fit["max"] for fit in rep["curves"].values()]) <= 0.05
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["model1", "zigzag_smooth"])
+@pytest.mark.parametrize("name", ["model1", "model2", "zigzag_smooth"])
 def test_builtin_models_without_snapping_follow_the_curves(name):
     ex = examples.load(name)
     size = sizing.size_field(ex.model, scaleref=ex.scaleref)
     res = mesh_model(ex.model, ex.curves, size=size, snap=False)
     rep = quality_report(res.mesh, ex.model, ex.curves, size=size)
     assert all(h["stage"] != "snap" for h in res.history)
+    # The issue asks 0.3 scl; measured 0.031 to 0.035 with the key vertices held.
     for fit in rep["curves"].values():
-        assert fit["max"] <= 0.3
+        assert fit["max"] <= 0.15
