@@ -300,8 +300,8 @@ class _Run:
         slide_arrays = {k: jnp.asarray(v) for k, v in arrays.items()}
         frame = (jnp.asarray(y), jnp.asarray(fixed), slide_arrays, jnp.asarray(self.vscale))
         y0 = (y / self.vscale[:, None], s0)
-        start = np.asarray(_jit_positions(y0, frame))
-        q_guard = min(_Q_GUARD, 0.5 * float(radius_ratios_host(start, self.tri).min()))
+        # y is where the solve starts (sliding vertices' s0 maps back onto their positions).
+        q_guard = min(_Q_GUARD, 0.5 * float(radius_ratios_host(y, self.tri).min()))
         args = self.args(frame, weights, polygons, q_guard)
 
         def progress(evaluations, energy):
