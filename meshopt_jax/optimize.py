@@ -39,7 +39,6 @@ _Q_GUARD = 0.1
 _USABLE = ("successful", "max_steps_reached", "nonlinear_max_steps_reached")
 
 
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class MeshResult:
     """A finished mesh with what a simulation needs next.
@@ -205,11 +204,10 @@ def _valid(points: np.ndarray, triangles: np.ndarray) -> bool:
 class _Run:
     """State shared by the stages of one optimisation (host)."""
 
-    def __init__(self, mesh: Mesh, size: sizing.SizeField, weights, options, modes, report):
+    def __init__(self, mesh: Mesh, size: sizing.SizeField, options, modes, report):
         self.tri = np.asarray(mesh.triangles)  # current connectivity; edge flips change it
         self.scale = solver_scale(size, mesh.points)
         self.grid, self.origin, self.spacing = size.jax_arrays()
-        self.weights = weights
         self.options = options
         self.gradient, self.size_gradient = modes
         self.report = report
@@ -451,7 +449,7 @@ def optimize(
     options = SolverOptions(name=solver, rtol=rtol, atol=atol, max_steps=max_steps)
     report = _reporter(progress)
     w1, w2, w3 = (float(w) for w in weights)
-    run = _Run(mesh, size, (w1, w2, w3), options, (gradient, size_gradient), report)
+    run = _Run(mesh, size, options, (gradient, size_gradient), report)
     run.keep_meshes = keep_meshes
     run.floor_weight = float(floor_weight)
     run.set_curves(curves, size, with_fit=w3 > 0)
