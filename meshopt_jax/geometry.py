@@ -20,6 +20,8 @@ __all__ = [
     "radius_ratio",
     "angles",
     "centroids",
+    "inscribed_diameter_and_ratio",
+    "di_q_from_corners",
 ]
 
 
@@ -156,6 +158,15 @@ def _di_q_backward(res, cotangent):
 
 
 _di_q.defvjp(lambda *a: _di_q_forward(*a), _di_q_backward)
+
+
+def di_q_from_corners(x0, x1, x2, z0, z1, z2) -> tuple[Float[Array, " b"], Float[Array, " b"]]:
+    """(di, q) from the corner coordinates, each (b,): the fused kernel with its hand VJP.
+
+    Triangles with s <= 0 get di = q = -1 and a zero gradient (see
+    :func:`inscribed_diameter_and_ratio`).
+    """
+    return _di_q(x0, x1, x2, z0, z1, z2)
 
 
 def inscribed_diameter_and_ratio(

@@ -23,6 +23,7 @@ from .curves import Curve
 from .mesh import Mesh, radius_ratios_host, signed_areas_host
 from .progress import reporter
 from .solvers import TRACE_COUNT, SolveOutcome, SolverOptions, solve
+from .triangle_sums import triangle_sums
 
 __all__ = ["MeshResult", "optimize", "mesh_model", "DEFAULT_WEIGHTS"]
 
@@ -127,11 +128,6 @@ def _floor_penalty(q, di_scl, mask=None):
     return jnp.sum(per if mask is None else mask * per)
 
 
-def _masked_rms(r, mask):
-    """sqrt(sum mask r^2 / sum mask): energies.rms over the triangles that count (traced)."""
-    return energies.rms(r * jnp.sqrt(mask / jnp.mean(mask)))
-
-
 @functools.lru_cache(maxsize=32)
 def _energy_parts(modes: _Modes):
     """``parts(y, args) -> (total, f1, f2, f3)`` for one set of modes (traced).
@@ -139,18 +135,34 @@ def _energy_parts(modes: _Modes):
     Coordinates are scaled (metres / scale); args = (frame, triangles, mask, grid,
     origin, spacing, scale, weights (w1, w2, w3, floor weight, q guard), polygons); mask
     (m,) is 1 for the triangles f1, f2 and the floor penalty count (after snapping: those
-    inside the domain) and 0 for the others, which only have to stay valid. The same
+    inside the domain) and 0 for the others, which only have to stay valid. f1, f2 and the
+    penalty come from one chunked pass over the triangles (``triangle_sums``). The same
     function object is returned for the same modes, so the compiled solve is reused.
     """
+
+    def terms(c, mask, params):
+        """Sums over one chunk: mask (di/scl - 1)^2, mask (1 - q)^2, mask penalty, mask, q <= guard."""
+        grid, origin, spacing, scale, q_guard = params
+        di, q = geometry.di_q_from_corners(*c)
+        centre = jnp.stack([(c[0] + c[1] + c[2]) / 3.0, (c[3] + c[4] + c[5]) / 3.0], axis=1)
+        scl = sizing.sample_scl(grid, origin, spacing, centre * scale, modes.size_gradient) / scale
+        r = di / scl
+        return jnp.stack(
+            [
+                jnp.sum(mask * jnp.square(r - 1.0)),
+                jnp.sum(mask * jnp.square(1.0 - q)),
+                _floor_penalty(q, r, mask),
+                jnp.sum(mask),
+                jnp.sum(jnp.where(q > q_guard, 0.0, 1.0)),
+            ]
+        )
 
     def parts(y, args):
         frame, triangles, mask, grid, origin, spacing, scale, weights, polygons = args
         points = _positions(y, frame)
-        di, q = geometry.inscribed_diameter_and_ratio(points, triangles)
-        centre = geometry.centroids(geometry.corners(points, triangles))
-        scl = sizing.sample_scl(grid, origin, spacing, centre * scale, modes.size_gradient) / scale
-        f1 = _masked_rms(di / scl - 1.0, mask)
-        f2 = _masked_rms(1.0 - q, mask)
+        s = triangle_sums(terms, points, triangles, mask, (grid, origin, spacing, scale, weights[4]))
+        f1 = energies.root_mean(s[0], s[3])
+        f2 = energies.root_mean(s[1], s[3])
         zero = jnp.zeros((), points.dtype)
         if modes.with_fit:
             # Skipped at run time where w3 = 0 (stage 1, which shares this compiled solve):
@@ -160,8 +172,8 @@ def _energy_parts(modes: _Modes):
             )
         else:
             f3 = zero
-        total = weights[0] * f1 + weights[1] * f2 + weights[2] * f3 + weights[3] * _floor_penalty(q, di / scl, mask)
-        total = jnp.where(jnp.all(q > weights[4]), total, jnp.inf)
+        total = weights[0] * f1 + weights[1] * f2 + weights[2] * f3 + weights[3] * s[2]
+        total = jnp.where(s[4] > 0, jnp.inf, total)
         return total, f1, f2, f3
 
     return parts

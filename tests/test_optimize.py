@@ -127,15 +127,60 @@ def test_snap_false_keeps_the_thesis_result(small_runs):
     assert len(keys) >= 6 and d.max() < 1e-9
 
 
-def test_masked_rms_is_the_rms_over_the_masked_triangles():
+def test_energy_parts_match_a_numpy_evaluation(random_mesh):
+    """The optimiser's chunked energy: masked f1, f2, the floor penalty and the q guard
+    against NumPy on the host (SizeField.sample for scl); its gradient against central
+    differences."""
     import jax.numpy as jnp
 
-    from meshopt_jax.optimize import _masked_rms
+    from meshopt_jax.optimize import FLOOR_DI, FLOOR_Q, _energy_parts, _Modes
 
-    r = jnp.asarray([0.1, -0.3, 2.0, 0.5, -1.0])
-    mask = jnp.asarray([1.0, 1.0, 0.0, 1.0, 0.0])
-    np.testing.assert_allclose(float(_masked_rms(r, mask)), np.sqrt(np.mean(np.array([0.1, -0.3, 0.5]) ** 2)), rtol=1e-12)
-    np.testing.assert_allclose(float(_masked_rms(r, jnp.ones(5))), np.sqrt(np.mean(np.asarray(r) ** 2)), rtol=1e-12)
+    mesh = random_mesh(200, seed=4)
+    lo, hi = mesh.points.min(0), mesh.points.max(0)
+    xs, zs = np.linspace(lo[0] - 5, hi[0] + 5, 9), np.linspace(lo[1] - 5, hi[1] + 5, 7)
+    X, Z = np.meshgrid(xs, zs)
+    size = sizing.SizeField(20.0 + 0.05 * X + 0.03 * Z, (xs[1] - xs[0], zs[1] - zs[0]), (xs[0], zs[0]))
+    scale = 7.0
+    m, n = mesh.n_triangles, mesh.n_points
+    mask = (np.arange(m) % 3 != 0).astype(float)
+    grid, origin, spacing = size.jax_arrays()
+    slide = {k: jnp.zeros(0) for k in ("knots", "lo", "hi")}
+    slide.update(knots=jnp.asarray([0.0, 1.0]), knot_xy=jnp.zeros((2, 2)), index=jnp.zeros(0, int))
+    y0 = mesh.points / scale
+    frame = (jnp.asarray(y0), jnp.zeros(n, bool), slide, jnp.ones(n))
+    w = (1.0, 15.0, 0.0, 2.0)
+
+    def args(q_guard):
+        weights = jnp.asarray([*w, q_guard])
+        return (frame, jnp.asarray(mesh.triangles), jnp.asarray(mask), grid, origin, spacing, jnp.asarray(scale), weights, None)
+
+    parts = _energy_parts(_Modes(gradient="exact", size_gradient="exact", with_fit=False))
+    y = (jnp.asarray(y0), jnp.zeros(0))
+    total, f1, f2, _ = parts(y, args(0.0))
+
+    c = geometry.corners(mesh.points, mesh.triangles)
+    q = np.asarray(geometry.radius_ratio(c))
+    r = np.asarray(geometry.inscribed_diameter(c)) / size.sample(np.asarray(geometry.centroids(c)))
+    f1_np = np.sqrt(np.sum(mask * (r - 1) ** 2) / mask.sum())
+    f2_np = np.sqrt(np.sum(mask * (1 - q) ** 2) / mask.sum())
+    pen = np.sum(mask * (np.maximum(FLOOR_Q - q, 0) ** 2 + np.maximum(FLOOR_DI - r, 0) ** 2))
+    assert pen > 0  # the jittered mesh has triangles below the floors, so the term is tested
+    np.testing.assert_allclose([float(f1), float(f2)], [f1_np, f2_np], rtol=1e-10)
+    np.testing.assert_allclose(float(total), w[0] * f1_np + w[1] * f2_np + w[3] * pen, rtol=1e-10)
+    # the guard: any triangle with q at or below it makes the energy infinite
+    assert np.isinf(float(parts(y, args(float(q.min()) + 1e-9))[0]))
+    assert np.isfinite(float(parts(y, args(float(q.min()) - 1e-9))[0]))
+
+    def energy(xy):
+        return parts((xy, jnp.zeros(0)), args(0.0))[0]
+
+    g = np.asarray(jax.grad(energy)(jnp.asarray(y0)))
+    rng = np.random.default_rng(0)
+    for i in rng.choice(y0.size, 12, replace=False):
+        e = np.zeros_like(y0)
+        e.flat[i] = 1e-6
+        fd = (float(energy(jnp.asarray(y0 + e))) - float(energy(jnp.asarray(y0 - e)))) / 2e-6
+        assert abs(g.flat[i] - fd) <= 1e-6 * np.abs(g).max(), (i, g.flat[i], fd)
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,138 @@
+"""Sums of per-triangle terms over a mesh, in cache-sized chunks, with a custom VJP (traced).
+
+Every energy of the thesis is a function of a few sums over the triangles (f1 and f2,
+eqs. 5-5 and 5-8, are square roots of means). Written as whole-array expressions, XLA on
+the CPU turns the value and gradient of such a sum into some twenty passes over (m,)
+arrays, each one writing a temporary that no longer fits in the cache at 1e6 triangles.
+:func:`triangle_sums` runs the same per-triangle code over chunks of ``chunk`` triangles
+in a loop, so the temporaries stay in the cache, and its VJP repeats the loop with the
+VJP of one chunk, scattering each chunk's corner gradients into the vertex gradient as
+it goes. At 1e6 triangles this halves the time of the value and gradient of f1 + f2; at
+1e5 (whole arrays already in cache) it is the same.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+__all__ = ["triangle_sums", "CHUNK"]
+
+#: triangles per chunk: 32768 float64 = 256 KiB per temporary, so a chunk's ~20
+#: temporaries stay in the L2/L3 cache (measured best at 1e5 and 1e6 on the 2-core AMD EPYC).
+CHUNK = 32768
+
+# terms(corners, data, params) -> (k,) sums over the chunk's triangles; corners is
+# (x0, x1, x2, z0, z1, z2), each (b,); data is a pytree of (b, ...) arrays.
+Terms = Callable[[tuple[Array, ...], Any, Any], Float[Array, " k"]]
+
+
+def _corners(x: Float[Array, " n"], z: Float[Array, " n"], tri: Int[Array, "b 3"]) -> tuple[Array, ...]:
+    i0, i1, i2 = tri[:, 0], tri[:, 1], tri[:, 2]
+    return x[i0], x[i1], x[i2], z[i0], z[i1], z[i2]
+
+
+def _split(tri, data, chunk: int):
+    """(full chunks (c, chunk, ...), remainder (r, ...)) of the triangles and their data."""
+    m = tri.shape[0]
+    c = m // chunk
+    head = jax.tree.map(lambda a: a[: c * chunk].reshape((c, chunk) + a.shape[1:]), (tri, data))
+    tail = jax.tree.map(lambda a: a[c * chunk :], (tri, data))
+    return c, head, tail
+
+
+def _chunk(head, i):
+    return jax.tree.map(lambda a: a[i], head)
+
+
+def _forward(terms: Terms, chunk: int, x, z, tri, data, params):
+    c, head, tail = _split(tri, data, chunk)
+
+    def one(t, d):
+        return terms(_corners(x, z, t), d, params)
+
+    if c:
+        total = jax.lax.fori_loop(1, c, lambda i, s: s + one(*_chunk(head, i)), one(*_chunk(head, 0)))
+        return total + one(*tail) if tail[0].shape[0] else total
+    return one(*tail)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1, 7))
+def _sums(terms: Terms, chunk: int, x, z, tri, data, params, data_grad: bool):
+    return _forward(terms, chunk, x, z, tri, data, params)
+
+
+def _sums_fwd(terms, chunk, x, z, tri, data, params, data_grad):
+    return _forward(terms, chunk, x, z, tri, data, params), (x, z, tri, data, params)
+
+
+def _sums_bwd(terms, chunk, data_grad, res, ct):
+    x, z, tri, data, params = res
+    c, head, tail = _split(tri, data, chunk)
+
+    def one(carry, t, d):
+        gx, gz = carry
+        _, vjp = jax.vjp(lambda cs, d: terms(cs, d, params), _corners(x, z, t), d)
+        g, gd = vjp(ct)
+        gx = gx.at[t[:, 0]].add(g[0]).at[t[:, 1]].add(g[1]).at[t[:, 2]].add(g[2])
+        gz = gz.at[t[:, 0]].add(g[3]).at[t[:, 1]].add(g[4]).at[t[:, 2]].add(g[5])
+        return (gx, gz), gd
+
+    carry = (jnp.zeros_like(x), jnp.zeros_like(z))
+    parts = []
+    if c:
+
+        def body(i, state):
+            carry, gdata = state
+            carry, gd = one(carry, *_chunk(head, i))
+            if data_grad:
+                gdata = jax.tree.map(lambda a, b: jax.lax.dynamic_update_index_in_dim(a, b, i, 0), gdata, gd)
+            return carry, gdata
+
+        gdata = jax.tree.map(jnp.zeros_like, head[1]) if data_grad else None
+        carry, gdata = jax.lax.fori_loop(0, c, body, (carry, gdata))
+        if data_grad:
+            parts.append(jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), gdata))
+    if tail[0].shape[0]:
+        carry, gd = one(carry, *tail)
+        parts.append(gd)
+    if data_grad:
+        gdata = parts[0] if len(parts) == 1 else jax.tree.map(lambda *a: jnp.concatenate(a), *parts)
+    else:
+        gdata = jax.tree.map(jnp.zeros_like, data)
+    gparams = jax.tree.map(jnp.zeros_like, params)
+    gx, gz = carry
+    return gx, gz, None, gdata, gparams
+
+
+_sums.defvjp(_sums_fwd, _sums_bwd)
+
+
+def triangle_sums(
+    terms: Terms,
+    points: Float[Array, "n 2"],
+    triangles: Int[Array, "m 3"],
+    data: Any = None,
+    params: Any = None,
+    *,
+    chunk: int = CHUNK,
+    data_grad: bool = False,
+) -> Float[Array, " k"]:
+    """sum over all triangles of ``terms(corners, data, params)``, differentiable in the points.
+
+    ``terms`` maps one chunk's corner coordinates ``(x0, x1, x2, z0, z1, z2)`` (each (b,)),
+    its slice of the per-triangle ``data`` (a pytree of (m, ...) arrays) and the shared
+    ``params`` (a pytree) to a (k,) vector of sums over the chunk; it must be a fixed
+    function object (it is a static argument: a new object recompiles). The VJP gives the
+    gradient with respect to the points, and with respect to ``data`` when ``data_grad``
+    (otherwise zero); ``params`` get a zero cotangent (they are constants of the energy,
+    such as the size-field grid).
+    """
+    points = jnp.asarray(points)
+    triangles = jnp.asarray(triangles)
+    return _sums(terms, int(chunk), points[:, 0], points[:, 1], triangles, data, params, bool(data_grad))
