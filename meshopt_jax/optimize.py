@@ -35,6 +35,9 @@ DEFAULT_WEIGHTS = (1.0, 15.0, 1.0)
 # worst triangle below half of what it was (the floor penalty alone can be outweighed by
 # f3 at a domain corner), and a start that is already worse can still be solved.
 _Q_GUARD = 0.1
+# A solve that optimistix calls converged after a tiny backtracked step is run again
+# (solvers.solve): model1's stage 2 stopped so at step 134 of 400, 0.19 scl off the corner.
+_RESTARTS = 2
 
 # Inner-solve outcomes after which the mesh is still a good start for the next stage.
 _USABLE = ("successful", "max_steps_reached", "nonlinear_max_steps_reached")
@@ -317,7 +320,7 @@ class _Run:
         def progress(evaluations, energy):
             self.report(stage, {"round": rnd, "evaluations": evaluations, "energy": energy})
 
-        out = solve(_energy_parts(modes), y0, args, self.options, progress=progress, every=100)
+        out = solve(_energy_parts(modes), y0, args, self.options, progress=progress, every=100, restarts=_RESTARTS)
         points = np.asarray(_jit_positions(out.y, frame))
         out = dataclasses.replace(out, y=points)
         if not _valid(out.y, self.tri):
@@ -405,7 +408,7 @@ def optimize(
     snap: bool = True,
     max_rounds: int = 6,
     w3_offset: int = 0,
-    max_steps: int = 400,
+    max_steps: int | None = None,
     rtol: float = 1e-8,
     atol: float = 1e-5,
     fixed: np.ndarray | None = None,
@@ -434,7 +437,11 @@ def optimize(
             thesis's result, except that vertices seeded on key points (domain corners,
             junctions) stay there.
         max_steps, rtol, atol: each inner solve's step limit and optimistix's Cauchy
-            tolerances (on scaled coordinates and energy).
+            tolerances (on scaled coordinates and energy). The solves rarely meet the
+            tolerances, so the step limit sets the time. Default: 200 with ``snap``
+            (the same q, f1, di / scl and fit as 400 on the built-in models and on
+            model2 at 1e4 and 1e5 triangles, in 0.6 of the time), 400 without (stage 2
+            then gives the final fit: model1's is 0.19 scl after 200 steps, 0.03 after 400).
         fixed: stage 1's fixed vertices; default ``mesh.fixed`` or the mesh boundary.
         polish_rounds: at most this many (solve, edge flips) rounds after snapping.
         keep_meshes: store ``points`` and ``triangles`` (metres) after each inner solve in
@@ -458,6 +465,8 @@ def optimize(
         if scaleref is None:
             raise ValueError("give scaleref (eq. 5-1) or a SizeField as size=")
         size = sizing.size_field(model, scaleref=scaleref)
+    if max_steps is None:
+        max_steps = 200 if snap else 400
     options = SolverOptions(name=solver, rtol=rtol, atol=atol, max_steps=max_steps)
     report = _reporter(progress)
     w1, w2, w3 = (float(w) for w in weights)

@@ -114,7 +114,13 @@ def _record(total, f1, f2, f3) -> None:
 
 
 def solve(
-    parts: EnergyParts, y0, energy_args, options: SolverOptions, progress=None, every: int = 50
+    parts: EnergyParts,
+    y0,
+    energy_args,
+    options: SolverOptions,
+    progress=None,
+    every: int = 50,
+    restarts: int = 0,
 ) -> SolveOutcome:
     """Minimise ``parts(y, energy_args)[0]`` from ``y0`` (host driver).
 
@@ -122,21 +128,34 @@ def solve(
     reused; the arrays in ``y0`` and ``energy_args`` may change as long as their shapes
     do not. ``progress(evaluations, energy)``, if given, is called every ``every``
     evaluations from the host callback that records the energy.
+
+    optimistix stops on small changes of y and f, not on the gradient, and after a step
+    the backtracking search has shrunk a hundredfold both are small far from a minimum.
+    With ``restarts=k`` a solve that stops so ("successful") within its first
+    ``options.max_steps`` steps in total is run again from where it stopped, with a fresh
+    history, at most k times; at a true minimum the rerun stops after a step or two. The
+    outcome sums the steps and evaluations of all runs.
     """
     check_solver_size(options, sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(y0)))
     run = _compiled_solve(parts, options)
     _RECORDS.clear()
     _PROGRESS[:] = [progress, max(1, int(every))]
     t0 = time.perf_counter()
+    steps, y = 0, jax.tree_util.tree_map(jnp.asarray, y0)
     try:
-        y, steps, result = run(jax.tree_util.tree_map(jnp.asarray, y0), energy_args)
+        for attempt in range(restarts + 1):
+            y, n, result = run(y, energy_args)
+            steps += int(n)
+            result = _result_name(result)
+            if result != "successful" or steps >= options.max_steps or (attempt and int(n) <= 2):
+                break
         y = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(y))
     finally:
         _PROGRESS[:] = [None, 1]
     wall = time.perf_counter() - t0
     values = list(_RECORDS)
     _RECORDS.clear()
-    return SolveOutcome(y=y, steps=int(steps), result=_result_name(result), wall_s=wall, values=values)
+    return SolveOutcome(y=y, steps=steps, result=result, wall_s=wall, values=values)
 
 
 def _result_name(result) -> str:

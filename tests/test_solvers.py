@@ -33,3 +33,16 @@ def test_floor_penalty_is_zero_above_the_floors_and_quadratic_below():
     expect = (FLOOR_Q - 0.3) ** 2 + (FLOOR_Q - 0.1) ** 2 + (FLOOR_DI - 0.2) ** 2
     np.testing.assert_allclose(float(_floor_penalty(q, di)), expect, rtol=1e-12)
     assert float(_floor_penalty(jnp.asarray([0.8, 0.95]), jnp.asarray([0.9, 1.1]))) == 0.0
+
+
+def test_restarts_continue_a_solve_that_stopped_on_small_changes():
+    # Loose Cauchy tolerances stop L-BFGS on the ill-conditioned quadratic short of its minimum.
+    opts = SolverOptions(atol=0.1, rtol=0.0, max_steps=200)
+    once = solve(parts, np.zeros(20), SCALES, opts)
+    assert once.result == "successful" and once.steps < 50
+    more = solve(parts, np.zeros(20), SCALES, opts, restarts=3)
+    assert more.steps > once.steps and more.evaluations > once.evaluations
+    assert more.values[-1][0] < 0.5 * once.values[-1][0]
+    # At the minimum a rerun stops within a couple of steps.
+    done = solve(parts, np.ones(20), SCALES, opts, restarts=3)
+    assert done.result == "successful" and done.steps <= 4
