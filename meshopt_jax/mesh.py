@@ -16,6 +16,13 @@ from jaxtyping import Bool, Float, Int
 __all__ = ["Mesh", "signed_areas_host", "radius_ratios_host", "hilbert_index"]
 
 
+def _corner_coordinates(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(x0, x1, x2, z0, z1, z2), each (m,): 1-D gathers, about 4x faster than points[triangles]."""
+    x, z = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+    i0, i1, i2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    return x[i0], x[i1], x[i2], z[i0], z[i1], z[i2]
+
+
 def signed_areas_host(
     points: Float[np.ndarray, "n 2"], triangles: Int[np.ndarray, "m 3"]
 ) -> Float[np.ndarray, " m"]:
@@ -23,10 +30,8 @@ def signed_areas_host(
 
     Positive for counter-clockwise corners in the (x, z) frame.
     """
-    p = points[triangles]
-    d1 = p[:, 1] - p[:, 0]
-    d2 = p[:, 2] - p[:, 0]
-    return 0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    x0, x1, x2, z0, z1, z2 = _corner_coordinates(np.asarray(points), np.asarray(triangles))
+    return 0.5 * ((x1 - x0) * (z2 - z0) - (z1 - z0) * (x2 - x0))
 
 
 def radius_ratios_host(
@@ -36,10 +41,10 @@ def radius_ratios_host(
 
     Negative for an inverted triangle, like ``geometry.radius_ratio``.
     """
-    c = points[triangles]
-    h = np.linalg.norm(c - np.roll(c, -1, axis=1), axis=2)
-    s = signed_areas_host(points, triangles)
-    return 16.0 * s * np.abs(s) / np.maximum(h.sum(1) * h.prod(1), 1e-300)
+    x0, x1, x2, z0, z1, z2 = _corner_coordinates(np.asarray(points), np.asarray(triangles))
+    s = 0.5 * ((x1 - x0) * (z2 - z0) - (z1 - z0) * (x2 - x0))
+    h1, h2, h3 = np.hypot(x1 - x0, z1 - z0), np.hypot(x2 - x1, z2 - z1), np.hypot(x0 - x2, z0 - z2)
+    return 16.0 * s * np.abs(s) / np.maximum((h1 + h2 + h3) * (h1 * h2 * h3), 1e-300)
 
 
 def hilbert_index(points: Float[np.ndarray, "n 2"], order: int = 16) -> Int[np.ndarray, " n"]:
