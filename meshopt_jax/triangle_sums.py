@@ -7,8 +7,10 @@ arrays, each one writing a temporary that no longer fits in the cache at 1e6 tri
 :func:`triangle_sums` runs the same per-triangle code over chunks of ``chunk`` triangles
 in a loop, so the temporaries stay in the cache, and its VJP repeats the loop with the
 VJP of one chunk, scattering each chunk's corner gradients into the vertex gradient as
-it goes. At 1e6 triangles this halves the time of the value and gradient of f1 + f2; at
-1e5 (whole arrays already in cache) it is the same.
+it goes. At 1e6 triangles this halves the time of a value-and-gradient call of f1 + f2
+(benchmarks/bench_energies.py); at 1e5, where the whole arrays fit in the cache, it is
+the same. Inside the optimiser's compiled L-BFGS loop the gain is smaller (measured: none
+at 1e5, about a fifth of the step time at 1e6, on a noisy machine).
 """
 
 from __future__ import annotations
