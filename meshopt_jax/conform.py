@@ -94,9 +94,14 @@ def _shortcut(chain: np.ndarray, mesh: Mesh, curve: Curve) -> np.ndarray:
         t = np.sort(np.asarray(t, dtype=np.int64), axis=1)
         return (t[:, 0] * n + t[:, 1]) * n + t[:, 2]
 
+    tri_keys = np.sort(key(mesh.triangles))
+
+    def is_triangle(k):
+        at = np.minimum(np.searchsorted(tri_keys, k), len(tri_keys) - 1)
+        return tri_keys[at] == k
+
     # Which consecutive triples are mesh triangles (vectorised; the loop below only reads).
-    triple = key(np.stack([chain[:-2], chain[1:-1], chain[2:]], axis=1))
-    is_tri = np.isin(triple, key(mesh.triangles))
+    is_tri = is_triangle(key(np.stack([chain[:-2], chain[1:-1], chain[2:]], axis=1)))
     loop = _loop_points(curve)
     _, d_vertex = closest_on_polyline(mesh.points[chain], loop)
     mids = 0.5 * (mesh.points[chain[:-2]] + mesh.points[chain[2:]])
@@ -105,7 +110,7 @@ def _shortcut(chain: np.ndarray, mesh: Mesh, curve: Curve) -> np.ndarray:
     for k in range(1, len(chain) - 1):
         a, b, c = out[-1], int(chain[k]), int(chain[k + 1])
         # A dropped predecessor changes the triple; test that rare case directly.
-        tri = is_tri[k - 1] if a == chain[k - 1] else bool(np.isin(key([[a, b, c]]), key(mesh.triangles))[0])
+        tri = is_tri[k - 1] if a == chain[k - 1] else bool(is_triangle(key([[a, b, c]]))[0])
         if a != c and tri and d_vertex[k] > d_mid[k - 1]:
             continue
         out.append(b)

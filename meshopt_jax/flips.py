@@ -89,7 +89,8 @@ def flip_edges(
             gain = _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2)
         else:
             after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
-            gain = after - np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
+            q_tri = radius_ratios_host(p, tri)
+            gain = after - np.minimum(q_tri[t1], q_tri[t2])
         cand = gain > tol
         if keep:
             key = np.minimum(a, b) * n + np.maximum(a, b)
@@ -162,6 +163,7 @@ def _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2) -> np.ndarray:
     before = da**2 + db**2 + dc**2 + dd**2
     after = (da - 1) ** 2 + (db - 1) ** 2 + (dc + 1) ** 2 + (dd + 1) ** 2
     q_after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
-    q_before = np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
+    q_tri = radius_ratios_host(p, tri)
+    q_before = np.minimum(q_tri[t1], q_tri[t2])
     ok = q_after >= np.maximum(_VALENCE_Q_FLOOR, _VALENCE_Q_KEEP * q_before)
     return np.where(ok, before - after + _VALENCE_Q_WEIGHT * (q_after - q_before), -np.inf)

@@ -173,16 +173,32 @@ class Mesh:
     def n_triangles(self) -> int:
         return len(self.triangles)
 
+    def _edge_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """(unique edges (e, 2) sorted by (i, j), triangles per edge (e,)), cached (host).
+
+        One int64 key i * n + j per edge: np.unique over it is many times faster than
+        over rows (2.8 s per call at 1e6 triangles), and the mesh is immutable.
+        """
+        cached = self.__dict__.get("_edges")
+        if cached is None:
+            n = np.int64(max(self.n_points, 1))
+            e = np.sort(self.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
+            keys, counts = np.unique(e[:, 0] * n + e[:, 1], return_counts=True)
+            edges = np.stack([keys // n, keys % n], axis=1)
+            edges.setflags(write=False)
+            counts.setflags(write=False)
+            cached = (edges, counts)
+            object.__setattr__(self, "_edges", cached)
+        return cached
+
     def edges(self) -> Int[np.ndarray, "e 2"]:
-        """Unique undirected edges ``(i, j)`` with ``i < j`` (host)."""
-        e = np.sort(self.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-        return np.unique(e, axis=0)
+        """Unique undirected edges ``(i, j)`` with ``i < j``, sorted (host)."""
+        return self._edge_table()[0]
 
     def boundary_edges(self) -> Int[np.ndarray, "b 2"]:
         """Edges that belong to one triangle only (host)."""
-        e = np.sort(self.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-        uniq, counts = np.unique(e, axis=0, return_counts=True)
-        return uniq[counts == 1]
+        edges, counts = self._edge_table()
+        return edges[counts == 1]
 
     def boundary_vertices(self) -> Bool[np.ndarray, " n"]:
         """Mask of the vertices on the mesh boundary (host)."""

@@ -9,6 +9,7 @@ part on its own.
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -82,6 +83,22 @@ def _segment_distance(p, a, b):
     return np.linalg.norm(p - foot, axis=-1)
 
 
+# Per mesh (immutable): its edges, their end points, half the longest and a KD-tree over
+# the midpoints, shared by the calls for each curve of one mesh.
+_EDGE_TREES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _edge_tree(mesh: Mesh):
+    cached = _EDGE_TREES.get(mesh)
+    if cached is None:
+        edges = mesh.edges()
+        a, b = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
+        half = 0.5 * float(np.max(np.linalg.norm(b - a, axis=1)))
+        cached = (edges, a, b, half, cKDTree(0.5 * (a + b)))
+        _EDGE_TREES[mesh] = cached
+    return cached
+
+
 def nearest_edge_distance(
     mesh: Mesh, points: Float[np.ndarray, "k 2"], k: int = 16
 ) -> tuple[Float[np.ndarray, " k"], Int[np.ndarray, " k"]]:
@@ -94,10 +111,7 @@ def nearest_edge_distance(
     points where it does not are redone with twice as many candidates, until complete.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    edges = mesh.edges()
-    a, b = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
-    half = 0.5 * float(np.max(np.linalg.norm(b - a, axis=1)))
-    tree = cKDTree(0.5 * (a + b))
+    edges, a, b, half, tree = _edge_tree(mesh)
     best = np.empty(len(pts))
     which = np.empty(len(pts), dtype=np.int64)
     todo = np.arange(len(pts))
