@@ -35,6 +35,8 @@ def _terms(c: tuple[Array, ...], scl: Float[Array, " b"] | None, params: None) -
 
 
 def _sums(points, triangles, scl) -> Float[Array, "3"]:
+    if scl is not None:  # a scalar scl is one target for every triangle
+        scl = jnp.broadcast_to(jnp.asarray(scl, dtype=jnp.asarray(points).dtype), (triangles.shape[0],))
     # data_grad: scl may itself depend on the points (sampled at the centroids)
     return triangle_sums(_terms, points, triangles, scl, data_grad=scl is not None)
 
@@ -58,7 +60,7 @@ def size_energy(
     ``scl`` is itself a function of the points (sampled at the centroids), autodiff carries
     its gradient too.
     """
-    s = _sums(points, triangles, jnp.asarray(scl))
+    s = _sums(points, triangles, scl)
     return _guard(s[2], root_mean(s[0], triangles.shape[0]))
 
 
@@ -76,6 +78,6 @@ def size_shape_energy(
     w2: float | Float[Array, ""] = 1.0,
 ) -> Float[Array, ""]:
     """w1 f1 + w2 f2 (eq. 5-18a without f3), from one chunked pass over the triangles."""
-    s = _sums(points, triangles, jnp.asarray(scl))
+    s = _sums(points, triangles, scl)
     m = triangles.shape[0]
     return _guard(s[2], w1 * root_mean(s[0], m) + w2 * root_mean(s[1], m))

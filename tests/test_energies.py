@@ -163,3 +163,13 @@ def test_random_triangle_shape_is_similarity_invariant(xs, scale, angle):
     f = lambda p: float(_shape_jit(jnp.asarray(p), jnp.asarray(tri)))
     np.testing.assert_allclose(f(scale * c @ rot.T + 5.0), f(c), rtol=1e-9, atol=1e-12)
     assert 0.0 <= f(c) <= 1.0
+
+
+def test_scalar_scl_is_one_target_for_every_triangle(random_mesh):
+    mesh = random_mesh(100, seed=5)
+    p, t = jnp.asarray(mesh.points), jnp.asarray(mesh.triangles)
+    full = jnp.full(mesh.n_triangles, 40.0)
+    assert float(energies.size_energy(p, t, 40.0)) == pytest.approx(float(energies.size_energy(p, t, full)), rel=1e-14)
+    g_scalar = jax.grad(lambda p: energies.size_shape_energy(p, t, 40.0, 1.0, 15.0))(p)
+    g_full = jax.grad(lambda p: energies.size_shape_energy(p, t, full, 1.0, 15.0))(p)
+    np.testing.assert_allclose(g_scalar, g_full, rtol=1e-12, atol=1e-18)
