@@ -55,8 +55,8 @@ class MeshResult:
             in curve order.
         history: one dict per inner solve: stage, round, f1, f2, f3 and total per
             function evaluation (f3 is 0 where its weight is: stage 1 does not evaluate
-            it), steps, evaluations, result code, wall time, and the number of energy
-            compilations so far.
+            it), steps, runs (1 + the restarts of a solve that stopped early), evaluations,
+            result code, wall time, and the number of energy compilations so far.
         status: "ok", or why the best valid mesh was returned instead of a converged one.
         untrimmed: the mesh of the padded box before trimming (for plots).
         scale: the length (m) the solver coordinates were divided by (a power of two).
@@ -335,6 +335,7 @@ class _Run:
             "f2": vals[:, 2].tolist(),
             "f3": vals[:, 3].tolist(),
             "steps": out.steps,
+            "runs": out.runs,
             "evaluations": out.evaluations,
             "result": out.result,
             "wall_s": out.wall_s,

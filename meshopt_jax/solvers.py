@@ -70,6 +70,7 @@ class SolveOutcome:
     result: str
     wall_s: float
     values: list[tuple[float, float, float, float]]
+    runs: int = 1  # optimistix runs: 1 + the restarts (see solve)
 
     @property
     def evaluations(self) -> int:
@@ -141,9 +142,10 @@ def solve(
     _RECORDS.clear()
     _PROGRESS[:] = [progress, max(1, int(every))]
     t0 = time.perf_counter()
-    steps, y = 0, jax.tree_util.tree_map(jnp.asarray, y0)
+    steps, runs, y = 0, 0, jax.tree_util.tree_map(jnp.asarray, y0)
     try:
         for attempt in range(restarts + 1):
+            runs += 1
             y, n, result = run(y, energy_args)
             steps += int(n)
             result = _result_name(result)
@@ -155,7 +157,7 @@ def solve(
     wall = time.perf_counter() - t0
     values = list(_RECORDS)
     _RECORDS.clear()
-    return SolveOutcome(y=y, steps=steps, result=result, wall_s=wall, values=values)
+    return SolveOutcome(y=y, steps=steps, result=result, wall_s=wall, values=values, runs=runs)
 
 
 def _result_name(result) -> str:

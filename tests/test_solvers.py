@@ -42,6 +42,7 @@ def test_restarts_continue_a_solve_that_stopped_on_small_changes():
     assert once.result == "successful" and once.steps < 50
     more = solve(parts, np.zeros(20), SCALES, opts, restarts=3)
     assert more.steps > once.steps and more.evaluations > once.evaluations
+    assert once.runs == 1 and more.runs > 1
     assert more.values[-1][0] < 0.5 * once.values[-1][0]
     # At the minimum a rerun stops within a couple of steps.
     done = solve(parts, np.ones(20), SCALES, opts, restarts=3)
