@@ -129,6 +129,8 @@ def _progress_logger() -> logging.Logger:
 
 
 def _cmd_run(args) -> int:
+    if args.max_steps is not None and args.max_steps < 1:
+        raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
     from . import io, quality
     from .optimize import mesh_model
     from .sizing import size_field
@@ -148,6 +150,7 @@ def _cmd_run(args) -> int:
         gradient=args.gradient,
         snap=not args.no_snap,
         seed=args.seed,
+        max_steps=args.max_steps,
         allow_large=args.allow_large,
         progress=log,
     )
@@ -229,6 +232,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--gradient", choices=("exact", "thesis"), default="exact")
     run.add_argument("--no-snap", action="store_true", help="keep the thesis's result (no vertices moved onto curves)")
     run.add_argument("--seed", type=int, default=0)
+    run.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="step limit of each inner solve (default 200, or 400 with --no-snap); more is slower, rarely better",
+    )
     run.add_argument("--allow-large", action="store_true", help="allow more than 2 million triangles")
     run.add_argument("-o", "--output", default="mesh.msh", help="mesh file (.msh Gmsh 2.2, .vtu, .xdmf)")
     run.add_argument("--plot", metavar="PNG", help="picture of the mesh over the velocity model")

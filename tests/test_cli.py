@@ -78,6 +78,7 @@ def test_bad_input_gives_one_line_and_status_2(small_files, tmp_path, capsys):
         (["run", "--velocity", str(d / "vp.npy"), "--spacing", "10", "10", "--curves", str(far), "--scaleref", "15"], "outside"),
         (["run", "--velocity", str(d / "vp.npy"), "--spacing", "10", "10", "--curves", str(tmp_path / "none.json"), "--scaleref", "15"], "curves file not found"),
         (["run", "model1", "--scaleref", "-3"], "scaleref must be > 0"),
+        (["run", "model1", "--max-steps", "0"], "must be >= 1"),
     ]
     for argv, text in cases:
         code, err = _error(argv + ["-o", str(tmp_path / "x.msh")], capsys)
