@@ -442,7 +442,8 @@ def optimize(
             tolerances, so the step limit sets the time. Default: 200 with ``snap``
             (the same q, f1, di / scl and fit as 400 on the built-in models and on
             model2 at 1e4 and 1e5 triangles, in 0.6 of the time), 400 without (stage 2
-            then gives the final fit: model1's is 0.19 scl after 200 steps, 0.03 after 400).
+            then gives the final mesh: model2's q min is 0.695 after 400 steps, 0.657
+            after 200).
         fixed: stage 1's fixed vertices; default ``mesh.fixed`` or the mesh boundary.
         polish_rounds: at most this many (solve, edge flips) rounds after snapping.
         keep_meshes: store ``points`` and ``triangles`` (metres) after each inner solve in
