@@ -122,7 +122,7 @@ def triangle_sums(
     data: Any = None,
     params: Any = None,
     *,
-    chunk: int = CHUNK,
+    chunk: int | None = None,
     data_grad: bool = False,
 ) -> Float[Array, " k"]:
     """sum over all triangles of ``terms(corners, data, params)``, differentiable in the points.
@@ -133,8 +133,12 @@ def triangle_sums(
     function object (it is a static argument: a new object recompiles). The VJP gives the
     gradient with respect to the points, and with respect to ``data`` when ``data_grad``
     (otherwise zero); ``params`` get a zero cotangent (they are constants of the energy,
-    such as the size-field grid).
+    such as the size-field grid). ``chunk`` defaults to :data:`CHUNK` on the CPU and to
+    all the triangles at once on an accelerator, where one chunk of 32768 would leave most
+    of the device idle.
     """
     points = jnp.asarray(points)
     triangles = jnp.asarray(triangles)
+    if chunk is None:
+        chunk = CHUNK if jax.default_backend() == "cpu" else max(triangles.shape[0], 1)
     return _sums(terms, int(chunk), points[:, 0], points[:, 1], triangles, data, params, bool(data_grad))
