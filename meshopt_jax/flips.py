@@ -74,15 +74,20 @@ def flip_edges(
         keep = set((pe[:, 0] * n + pe[:, 1]).tolist())
     total = 0
     region = None
+    # An edge's gain depends only on its two triangles and (valence) on the triangles at
+    # its four quad vertices; a flip changes these only around its own four vertices, so
+    # after the first round only edges with a vertex of the last round's flips are tested.
+    dirty = np.ones(n, bool)
     for _ in range(max_rounds):
         t1, k1, t2, k2 = interior_edges(tri)
-        angle = _opposite_angle(p, tri, t1, k1) + _opposite_angle(p, tri, t2, k2)
         a, b = tri[t1, k1], tri[t1, (k1 + 1) % 3]
         c, d = tri[t1, (k1 + 2) % 3], tri[t2, (k2 + 2) % 3]
+        near = dirty[a] | dirty[b] | dirty[c] | dirty[d]
+        t1, k1, t2, k2, a, b, c, d = (v[near] for v in (t1, k1, t2, k2, a, b, c, d))
         new1 = np.stack([a, d, c], axis=1)
         new2 = np.stack([d, b, c], axis=1)
         if criterion == "delaunay":
-            gain = angle - np.pi
+            gain = _opposite_angle(p, tri, t1, k1) + _opposite_angle(p, tri, t2, k2) - np.pi
         elif criterion == "valence":
             if region is None:
                 region = _regions(tri, keep, n)
@@ -115,10 +120,12 @@ def flip_edges(
                     vused[list(quad)] = True
                 used[t1[e]] = used[t2[e]] = True
                 chosen.append(e)
-        chosen = np.asarray(chosen)
+        chosen = np.asarray(chosen, dtype=np.int64)
         tri[t1[chosen]] = new1[chosen]
         tri[t2[chosen]] = new2[chosen]
         total += len(chosen)
+        dirty[:] = False
+        dirty[np.concatenate([a[chosen], b[chosen], c[chosen], d[chosen]])] = True
     return Mesh(p, tri, mesh.fixed), total
 
 

@@ -91,3 +91,26 @@ def test_valence_flips_undo_wrong_flips_in_an_equilateral_lattice():
     np.testing.assert_array_equal(_counts(repaired), _counts(mesh))
     q = radius_ratios_host(repaired.points, repaired.triangles)
     np.testing.assert_allclose(np.sort(q), np.sort(radius_ratios_host(mesh.points, mesh.triangles)))
+
+
+@pytest.mark.parametrize("criterion", ["delaunay", "quality", "valence"])
+def test_flips_end_where_no_edge_of_the_whole_mesh_gains(criterion, random_mesh):
+    # After the first round only edges near the last flips are tested; that must miss
+    # nothing: a second call, which tests every edge again, finds nothing to flip.
+    mesh = random_mesh(400, seed=7)
+    rng = np.random.default_rng(7)
+    tri = mesh.triangles.copy()
+    t1, k1, t2, k2 = interior_edges(tri)
+    # Scramble: flip a random third of the interior edges that stay convex.
+    for e in rng.permutation(len(t1))[: len(t1) // 3]:
+        a, b = tri[t1[e], k1[e]], tri[t1[e], (k1[e] + 1) % 3]
+        c, d = tri[t1[e], (k1[e] + 2) % 3], tri[t2[e], (k2[e] + 2) % 3]
+        if {a, b} <= set(tri[t2[e]]) and c not in tri[t2[e]]:
+            new = np.array([[a, d, c], [d, b, c]])
+            if (signed_areas_host(mesh.points, new) > 1e-9).all():
+                tri[t1[e]], tri[t2[e]] = new
+    scrambled = Mesh(mesh.points, tri)
+    once, n1 = flip_edges(scrambled, criterion=criterion)
+    assert n1 > 0
+    again, n2 = flip_edges(once, criterion=criterion)
+    assert n2 == 0
