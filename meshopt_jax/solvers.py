@@ -142,14 +142,13 @@ def solve(
     _RECORDS.clear()
     _PROGRESS[:] = [progress, max(1, int(every))]
     t0 = time.perf_counter()
-    steps, runs, y = 0, 0, jax.tree_util.tree_map(jnp.asarray, y0)
+    steps, y = 0, jax.tree_util.tree_map(jnp.asarray, y0)
     try:
-        for attempt in range(restarts + 1):
-            runs += 1
+        for runs in range(1, restarts + 2):
             y, n, result = run(y, energy_args)
             steps += int(n)
             result = _result_name(result)
-            if result != "successful" or steps >= options.max_steps or (attempt and int(n) <= 2):
+            if result != "successful" or steps >= options.max_steps or (runs > 1 and int(n) <= 2):
                 break
         y = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(y))
     finally:
