@@ -383,4 +383,3 @@ def edges_in(chains: dict[str, np.ndarray], vertex_map: np.ndarray) -> dict[str,
         e = vertex_map[chain_edges(chain)]
         out[name] = e[(e >= 0).all(axis=1)].astype(np.int32)
     return out
-
