@@ -4,7 +4,8 @@ Stage 1 minimises w1 f1 + w2 f2 with the box-boundary vertices fixed (figure 5-7
 Stage 2 adds w3n f3 (w3 normalised by eqs. 5-19, 5-20) with only the box corners fixed,
 re-running the host crossing search between inner solves until the crossing structure
 stops changing or f3 stops decreasing (figures 5-8, 5-9). Then the mesh is optionally
-snapped onto the curves (conforming output), trimmed to the domain and tagged by layer.
+snapped onto the curves (conforming output), polished (solves, edge flips, collapses of
+surplus boundary vertices), trimmed to the domain and tagged by layer.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import conform, crossings, energies, fit, flips, geometry, quality, sizing
+from . import collapse, conform, crossings, energies, fit, flips, geometry, quality, sizing
 from .curves import Curve
 from .mesh import Mesh, radius_ratios_host, signed_areas_host
 from .progress import reporter
@@ -38,6 +39,13 @@ _Q_GUARD = 0.1
 # A solve that optimistix calls converged after a tiny backtracked step is run again
 # (solvers.solve): model1's stage 2 stopped so at step 134 of 400, 0.19 scl off the corner.
 _RESTARTS = 2
+
+# The polish's valence flips (flips.flip_edges) may lower a pair's q to 0.6 of what it was,
+# and count a gain of 1/3 in q as one unit of valence: the next polish solve repairs such
+# pairs. Measured with the boundary collapses, built-in models at seeds 0-2: mean q mean
+# 0.9713 with the flips' defaults -> 0.9747, f1 0.083 -> 0.086; model2 at 1e5 triangles
+# smallest di / scl 0.64 -> 0.55.
+_POLISH_VALENCE = (0.6, 3.0)
 
 # Inner-solve outcomes after which the mesh is still a good start for the next stage.
 _USABLE = ("successful", "max_steps_reached", "nonlinear_max_steps_reached")
@@ -220,7 +228,8 @@ class _Run:
     """State shared by the stages of one optimisation (host)."""
 
     def __init__(self, mesh: Mesh, size: sizing.SizeField, options, modes, report):
-        self.tri = np.asarray(mesh.triangles)  # current connectivity; edge flips change it
+        self.tri = np.asarray(mesh.triangles)  # current connectivity; flips and collapses change it
+        self.n_triangles = len(self.tri)  # the compiled solve's triangle count (see args)
         self.scale = solver_scale(size, mesh.points)
         self.grid, self.origin, self.spacing = size.jax_arrays()
         self.options = options
@@ -229,6 +238,7 @@ class _Run:
         self.history: list[dict] = []
         self.compiles_at_start = TRACE_COUNT["energy"]
         self.flips = 0
+        self.collapses = 0
         self.flip_criterion = "valence"
         self.floor_weight = 1.0
         self.mask = None  # triangles the energy counts; None: all
@@ -287,17 +297,37 @@ class _Run:
     def mesh(self, y: np.ndarray) -> Mesh:
         return Mesh(y * self.scale, self.tri)
 
-    def flip(self, y: np.ndarray, protected=None, criterion: str | None = None) -> None:
+    def flip(self, y: np.ndarray, protected=None, criterion: str | None = None, valence=flips.VALENCE) -> None:
         """Edge flips of the current mesh (the run's criterion by default), curve edges protected."""
-        mesh, n = flips.flip_edges(self.mesh(y), protected, criterion=criterion or self.flip_criterion)
+        mesh, n = flips.flip_edges(
+            self.mesh(y), protected, criterion=criterion or self.flip_criterion, valence=valence
+        )
         self.tri = np.asarray(mesh.triangles)
         self.flips += n
 
+    def collapse(self, y: np.ndarray, chains: dict, name: str, domain: Curve, removable: np.ndarray) -> np.ndarray:
+        """Collapse the domain chain's vertices with too few triangles inside (collapse.py),
+        then flip if any went; returns the removed (now unused) vertices."""
+        mesh = self.mesh(y)
+        inside = conform.inside_domain(mesh, domain)
+        self.tri, chains[name], removed = collapse.collapse_sparse_vertices(
+            mesh.points, self.tri, chains[name], inside, removable
+        )
+        self.collapses += len(removed)
+        if len(removed):
+            self.flip(y, _all_chain_edges(chains), valence=_POLISH_VALENCE)
+        return removed
+
     def args(self, frame, weights, polygons, q_guard: float):
+        # Padded to the start's triangle count with copies of triangle 0 that the mask
+        # leaves out (a copy of a valid triangle is valid, and adds nothing to the sums):
+        # collapses remove triangles without recompiling the solve.
+        pad = self.n_triangles - len(self.tri)
+        mask = self.mask if self.mask is not None else np.ones(len(self.tri))
         return (
             frame,
-            jnp.asarray(self.tri),
-            jnp.asarray(self.mask if self.mask is not None else np.ones(len(self.tri))),
+            jnp.asarray(np.vstack([self.tri, np.repeat(self.tri[:1], pad, axis=0)])),
+            jnp.asarray(np.r_[mask, np.zeros(pad)]),
             self.grid,
             self.origin,
             self.spacing,
@@ -341,6 +371,7 @@ class _Run:
             "wall_s": out.wall_s,
             "compilations": TRACE_COUNT["energy"] - self.compiles_at_start,
             "flips": self.flips,
+            "collapses": self.collapses,
             "weights": [float(w) for w in weights],
         }
         if self.keep_meshes:
@@ -417,6 +448,7 @@ def optimize(
     keep_meshes: bool = False,
     chord_weight: float = 0.1,
     floor_weight: float = 1.0,
+    collapse_boundary: bool = True,
     progress=None,
 ) -> MeshResult:
     """Optimise any starting mesh covering the domain: the two stages, snap, trim, layers.
@@ -451,6 +483,10 @@ def optimize(
         chord_weight: the final (snapped) solve keeps f3, now the areas between the curve
             and its chord edges, at this fraction of its eq. 5-19/5-20 normalised weight:
             enough to shorten chords where the curve bends, not so much that it spoils shape.
+        collapse_boundary: before each polish solve (``snap=True``), collapse the domain
+            curve's vertices that have two triangles inside where an equilateral mesh has
+            three (collapse.py): flips cannot remove that defect. The solve is not
+            recompiled (the triangle array keeps its length, see ``_Run.args``).
         floor_weight: weight of the floor penalty (beyond the thesis, see
             ``_floor_penalty``) on triangles with q or di / scl below 0.5, in every solve;
             0 minimises the thesis's energy exactly.
@@ -495,7 +531,7 @@ def optimize(
     y = out.y
     if out.result not in _USABLE:
         status = f"stage1: {out.result}"
-    run.flip(y)
+    run.flip(y, valence=_POLISH_VALENCE)  # stage 2 follows
 
     # Stage 2 (figures 5-8, 5-9): all three terms, only the corners fixed.
     fixed2 = _corner_mask(mesh.points) | at_keys
@@ -517,7 +553,8 @@ def optimize(
             if out.result not in _USABLE:
                 status = f"stage2 round {rnd}: {out.result}"
                 break
-            run.flip(y, _all_chain_edges(conform.curve_chains(run.mesh(y), curves)))
+            # Without snapping the last round's flips are final: no q traded for valence there.
+            run.flip(y, _all_chain_edges(conform.curve_chains(run.mesh(y), curves)), valence=_POLISH_VALENCE if snap else flips.VALENCE)
             if f3_new >= 0.999 * f3_prev:
                 break
             f3_prev = f3_new
@@ -529,13 +566,19 @@ def optimize(
         fit_before = max(quality.curve_distances(mesh_opt, c, size)["max"] for c in curves)
         if snap:
             points, snapped, at_key = conform.snap_to_curves(mesh_opt, curves, chains)
-            run.flip(points / scale, _all_chain_edges(chains))
+            run.flip(points / scale, _all_chain_edges(chains), valence=_POLISH_VALENCE)
             # Snapped vertices slide along their curves; corners and junctions stay put.
             scaled_curves = [_scaled_curve(c, scale) for c in curves]
             slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
             fixed3 = fixed2 | at_key | (snapped & ~np.isin(np.arange(len(points)), slide["index"]))
+            removable = snapped & ~fixed3
+            domain_name = conform._curve_name(domain, next(k for k, c in enumerate(curves) if c is domain))
             w3p = None
             for k in range(polish_rounds):
+                if collapse_boundary:
+                    removed = run.collapse(points / scale, chains, domain_name, domain, removable)
+                    snapped[removed] = removable[removed] = False
+                    fixed3[removed] = True
                 slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
                 # f3 now measures the chord areas between the curve and its chain edges.
                 polys = None
@@ -557,7 +600,7 @@ def optimize(
                 # Valence flips may lower a triangle's q (to no less than 0.5) for the next
                 # solve to repair; after the last solve only flips that raise the worse q.
                 last = k == polish_rounds - 1
-                run.flip(out.y, _all_chain_edges(chains), criterion="quality" if last else None)
+                run.flip(out.y, _all_chain_edges(chains), criterion="quality" if last else None, valence=_POLISH_VALENCE)
                 if run.flips == before:
                     break
             mesh_opt = run.mesh(points / scale)

@@ -102,6 +102,16 @@ def test_stage1_skips_f3_and_stage2_evaluates_it(small_runs):
     assert all(np.asarray(h["f3"]).max() > 0 for h in hist if h["stage"] == "stage2")
 
 
+def test_boundary_collapses_reuse_the_compiled_polish_solve(small_runs):
+    *_, runs = small_runs
+    snaps = [h for h in runs["exact"].history if h["stage"] == "snap"]
+    # A collapse between two polish solves removes two triangles; the second solve still
+    # runs the first one's compiled program (the triangle array is padded, not shortened).
+    pairs = [(a, b) for a, b in zip(snaps, snaps[1:]) if b["collapses"] > a["collapses"]]
+    assert pairs
+    assert all(a["compilations"] == b["compilations"] for a, b in pairs)
+
+
 def test_compilations_stay_bounded(small_runs):
     *_, runs = small_runs
     hist = runs["exact"].history
@@ -226,9 +236,9 @@ def test_builtin_models_reach_the_quality_bars(name):
     rep = quality_report(res.mesh, ex.model, ex.curves, size=size)
     assert res.status == "ok"
     assert q.min() >= 0.5
-    # Measured q mean: model1 0.9705, model2 0.966, zigzag_smooth 0.972 (the issue asks
-    # 0.97; model2's curve-side triangles fall short, see the optimiser issue's note).
-    assert q.mean() >= 0.96
+    # The issue asks 0.97; measured 0.9742, 0.9709, 0.9769 (model1, model2, zigzag_smooth),
+    # 0.971 to 0.979 over seeds 0-2 (the bound leaves room for the discrete flips).
+    assert q.mean() >= 0.968
     assert rep["f1"] <= 0.10
     assert di.min() >= 0.5
     # The issue asks 0.05 scl; measured 0.033 to 0.045 over the models and runs (the
