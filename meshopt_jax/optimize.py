@@ -40,13 +40,6 @@ _Q_GUARD = 0.1
 # (solvers.solve): model1's stage 2 stopped so at step 134 of 400, 0.19 scl off the corner.
 _RESTARTS = 2
 
-# The polish's valence flips (flips.flip_edges) may lower a pair's q to 0.6 of what it was,
-# and count a gain of 1/3 in q as one unit of valence: the next polish solve repairs such
-# pairs. Measured with the boundary collapses, built-in models at seeds 0-2: mean q mean
-# 0.9713 with the flips' defaults -> 0.9747, f1 0.083 -> 0.086; model2 at 1e5 triangles
-# smallest di / scl 0.64 -> 0.55.
-_POLISH_VALENCE = (0.6, 3.0)
-
 # Inner-solve outcomes after which the mesh is still a good start for the next stage.
 _USABLE = ("successful", "max_steps_reached", "nonlinear_max_steps_reached")
 
@@ -297,11 +290,9 @@ class _Run:
     def mesh(self, y: np.ndarray) -> Mesh:
         return Mesh(y * self.scale, self.tri)
 
-    def flip(self, y: np.ndarray, protected=None, criterion: str | None = None, valence=flips.VALENCE) -> None:
+    def flip(self, y: np.ndarray, protected=None, criterion: str | None = None) -> None:
         """Edge flips of the current mesh (the run's criterion by default), curve edges protected."""
-        mesh, n = flips.flip_edges(
-            self.mesh(y), protected, criterion=criterion or self.flip_criterion, valence=valence
-        )
+        mesh, n = flips.flip_edges(self.mesh(y), protected, criterion=criterion or self.flip_criterion)
         self.tri = np.asarray(mesh.triangles)
         self.flips += n
 
@@ -315,7 +306,7 @@ class _Run:
         )
         self.collapses += len(removed)
         if len(removed):
-            self.flip(y, _all_chain_edges(chains), valence=_POLISH_VALENCE)
+            self.flip(y, _all_chain_edges(chains))
         return removed
 
     def args(self, frame, weights, polygons, q_guard: float):
@@ -531,7 +522,7 @@ def optimize(
     y = out.y
     if out.result not in _USABLE:
         status = f"stage1: {out.result}"
-    run.flip(y, valence=_POLISH_VALENCE)  # stage 2 follows
+    run.flip(y)
 
     # Stage 2 (figures 5-8, 5-9): all three terms, only the corners fixed.
     fixed2 = _corner_mask(mesh.points) | at_keys
@@ -553,8 +544,7 @@ def optimize(
             if out.result not in _USABLE:
                 status = f"stage2 round {rnd}: {out.result}"
                 break
-            # Without snapping the last round's flips are final: no q traded for valence there.
-            run.flip(y, _all_chain_edges(conform.curve_chains(run.mesh(y), curves)), valence=_POLISH_VALENCE if snap else flips.VALENCE)
+            run.flip(y, _all_chain_edges(conform.curve_chains(run.mesh(y), curves)))
             if f3_new >= 0.999 * f3_prev:
                 break
             f3_prev = f3_new
@@ -566,7 +556,7 @@ def optimize(
         fit_before = max(quality.curve_distances(mesh_opt, c, size)["max"] for c in curves)
         if snap:
             points, snapped, at_key = conform.snap_to_curves(mesh_opt, curves, chains)
-            run.flip(points / scale, _all_chain_edges(chains), valence=_POLISH_VALENCE)
+            run.flip(points / scale, _all_chain_edges(chains))
             # Snapped vertices slide along their curves; corners and junctions stay put.
             scaled_curves = [_scaled_curve(c, scale) for c in curves]
             slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
@@ -600,7 +590,7 @@ def optimize(
                 # Valence flips may lower a triangle's q (to no less than 0.5) for the next
                 # solve to repair; after the last solve only flips that raise the worse q.
                 last = k == polish_rounds - 1
-                run.flip(out.y, _all_chain_edges(chains), criterion="quality" if last else None, valence=_POLISH_VALENCE)
+                run.flip(out.y, _all_chain_edges(chains), criterion="quality" if last else None)
                 if run.flips == before:
                     break
             mesh_opt = run.mesh(points / scale)
