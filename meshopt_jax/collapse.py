@@ -79,20 +79,23 @@ def collapse_sparse_vertices(
             outside the domain must keep; a collapse that would break it is not done.
         max_sag: the largest distance of v from the chord between its chain neighbours,
             over that chord's length: where the curve bends more, the longer chord would
-            leave it (0.01 of a chord of two edges is about 0.03 scl).
+            leave it (0.02 of a chord of two edges is about 0.07 scl, which the polish
+            solve then shortens; 0.03 took the built-in models' fit to 0.054 scl).
 
-    Returns ``(triangles, chain, removed (k,))``: vertex v of ``removed``
-    merges into a chain neighbour u (the one whose own triangle count then comes nearer its
-    angle's, then the better worst q; none if u would get too many), the triangles on
-    the edge between them go (two, or one on the mesh boundary), and v is left unused (``points`` unchanged, so
-    vertex indices stay valid). Collapses are independent: no two share a triangle.
+    Returns ``(triangles, chain, removed (k,))``: vertex v of ``removed`` merges into a
+    chain neighbour u (the one whose own triangle count then comes nearer its angle's, then
+    the better worst q; none if u would get too many), the triangles on the edge between
+    them go (two, or one on the mesh boundary), and v is left unused (``points``
+    unchanged, so vertex indices stay valid). Collapses are independent: no two share a
+    triangle.
     """
+    dtype = np.asarray(triangles).dtype  # kept: a jitted energy keys on it
     tri = np.asarray(triangles, dtype=np.int64).copy()
     n = len(points)
     closed = len(chain) > 2 and chain[0] == chain[-1]
     loop = np.asarray(chain[:-1] if closed else chain, dtype=np.int64)
     if len(loop) < 4:
-        return tri, np.asarray(chain), np.zeros(0, np.int64)
+        return tri.astype(dtype), np.asarray(chain), np.zeros(0, np.int64)
     deficit = angle_deficits(points, tri[inside], n)
     ks = np.arange(len(loop)) if closed else np.arange(1, len(loop) - 1)
     ks = ks[removable[loop[ks]] & (deficit[loop[ks]] >= _DEFICIT)]
@@ -140,4 +143,4 @@ def collapse_sparse_vertices(
         removed.append(v)
     removed = np.asarray(removed, np.int64)
     rest = loop[~np.isin(loop, removed)]
-    return tri[alive], np.r_[rest, rest[:1]] if closed else rest, removed
+    return tri[alive].astype(dtype), np.r_[rest, rest[:1]] if closed else rest, removed

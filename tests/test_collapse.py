@@ -34,8 +34,9 @@ def test_a_regular_lattice_has_no_deficit_inside_or_on_the_line():
     np.testing.assert_allclose(d[chain[1:-1]], 0.0, atol=1e-9)  # 3 triangles, 180 degrees
     inner = np.flatnonzero((pts[:, 1] < -1) & (pts[:, 1] > -3) & (pts[:, 0] > 1) & (pts[:, 0] < 9))
     np.testing.assert_allclose(d[inner], 0.0, atol=1e-9)  # 6 triangles, 360 degrees
-    out = collapse_sparse_vertices(pts, tri, chain, inside, np.ones(len(pts), bool))
+    out = collapse_sparse_vertices(pts, tri.astype(np.int32), chain, inside, np.ones(len(pts), bool))
     assert len(out[2]) == 0 and len(out[0]) == len(tri)
+    assert out[0].dtype == np.int32  # a jitted energy keys on the dtype: a change would recompile
 
 
 def test_a_vertex_with_two_triangles_is_collapsed_into_a_neighbour():

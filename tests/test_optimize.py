@@ -109,7 +109,7 @@ def test_boundary_collapses_reuse_the_compiled_polish_solve(small_runs):
     # runs the first one's compiled program (the triangle array is padded, not shortened).
     pairs = [(a, b) for a, b in zip(snaps, snaps[1:]) if b["collapses"] > a["collapses"]]
     assert pairs
-    assert all(a["compilations"] == b["compilations"] for a, b in pairs)
+    assert len({h["compilations"] for h in snaps}) == 1
 
 
 def test_compilations_stay_bounded(small_runs):
