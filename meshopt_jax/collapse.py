@@ -13,26 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import radius_ratios_host, signed_areas_host
+from .mesh import angle_deficits, radius_ratios_host, signed_areas_host
 
-__all__ = ["angle_deficits", "collapse_sparse_vertices"]
+__all__ = ["collapse_sparse_vertices"]
 
 # A chain vertex is collapsed when it has at least this many triangles too few for its
 # angle (2 triangles on a straight boundary: 1.0; 1 at a right-angled corner: 0.5).
 _DEFICIT = 0.75
-
-
-def angle_deficits(points: np.ndarray, triangles: np.ndarray, n: int) -> np.ndarray:
-    """``(n,)`` angle sum / 60 degrees minus triangle count at each vertex of ``triangles``:
-    how many triangles an equilateral mesh would put there beyond the ones it has (host)."""
-    count = np.bincount(triangles.ravel(), minlength=n).astype(float)
-    ang = np.zeros(n)
-    for k in range(3):
-        u = points[triangles[:, (k + 1) % 3]] - points[triangles[:, k]]
-        v = points[triangles[:, (k + 2) % 3]] - points[triangles[:, k]]
-        cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-        ang += np.bincount(triangles[:, k], np.arctan2(np.abs(cross), np.sum(u * v, axis=1)), minlength=n)
-    return ang / (np.pi / 3.0) - count
 
 
 def _deficit_at(points: np.ndarray, tris: np.ndarray, u: int) -> float:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import Mesh, radius_ratios_host, signed_areas_host
+from .mesh import Mesh, angle_deficits, radius_ratios_host, signed_areas_host
 
 __all__ = ["interior_edges", "flip_edges"]
 
@@ -154,19 +154,9 @@ def _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2) -> np.ndarray:
     or on a straight boundary), the count of an equilateral mesh. Flipping (a, b) to (c, d)
     takes one triangle from a and b and gives one to c and d.
     """
-    n_reg = int(region.max()) + 1
-    key = tri.astype(np.int64) * n_reg + region[:, None]
-    size = len(p) * n_reg
-    count = np.bincount(key.ravel(), minlength=size).astype(float)
-    ang = np.zeros(size)
-    for k in range(3):
-        u = p[tri[:, (k + 1) % 3]] - p[tri[:, k]]
-        v = p[tri[:, (k + 2) % 3]] - p[tri[:, k]]
-        cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-        ang += np.bincount(key[:, k], np.arctan2(np.abs(cross), np.sum(u * v, axis=1)), minlength=size)
-    dev = count - ang / (np.pi / 3.0)
-    r = region[t1].astype(np.int64)
-    da, db, dc, dd = (dev[v.astype(np.int64) * n_reg + r] for v in (a, b, c, d))
+    dev = -angle_deficits(p, tri, len(p), region, int(region.max()) + 1)  # count - target, (n, regions)
+    r = region[t1]
+    da, db, dc, dd = (dev[v, r] for v in (a, b, c, d))
     before = da**2 + db**2 + dc**2 + dd**2
     after = (da - 1) ** 2 + (db - 1) ** 2 + (dc + 1) ** 2 + (dd + 1) ** 2
     q_after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))

@@ -13,7 +13,7 @@ import jax
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-__all__ = ["Mesh", "signed_areas_host", "radius_ratios_host", "hilbert_index"]
+__all__ = ["Mesh", "signed_areas_host", "radius_ratios_host", "angle_deficits", "hilbert_index"]
 
 
 def _corner_coordinates(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -45,6 +45,32 @@ def radius_ratios_host(
     s = 0.5 * ((x1 - x0) * (z2 - z0) - (z1 - z0) * (x2 - x0))
     h1, h2, h3 = np.hypot(x1 - x0, z1 - z0), np.hypot(x2 - x1, z2 - z1), np.hypot(x0 - x2, z0 - z2)
     return 16.0 * s * np.abs(s) / np.maximum((h1 + h2 + h3) * (h1 * h2 * h3), 1e-300)
+
+
+def angle_deficits(
+    points: Float[np.ndarray, "n 2"],
+    triangles: Int[np.ndarray, "m 3"],
+    n: int,
+    region: Int[np.ndarray, " m"] | None = None,
+    n_regions: int = 1,
+) -> np.ndarray:
+    """Angle sum / 60 degrees minus triangle count at each vertex: how many triangles an
+    equilateral mesh would put there beyond the ones ``triangles`` have (host).
+
+    ``(n,)``; with ``region`` (a label < ``n_regions`` per triangle) ``(n, n_regions)``,
+    each vertex's triangles counted per region (per side of a curve).
+    """
+    n_reg = 1 if region is None else n_regions
+    key = np.asarray(triangles, dtype=np.int64) * n_reg + (0 if region is None else region[:, None])
+    count = np.bincount(key.ravel(), minlength=n * n_reg).astype(float)
+    ang = np.zeros(n * n_reg)
+    for k in range(3):
+        u = points[triangles[:, (k + 1) % 3]] - points[triangles[:, k]]
+        v = points[triangles[:, (k + 2) % 3]] - points[triangles[:, k]]
+        cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+        ang += np.bincount(key[:, k], np.arctan2(np.abs(cross), np.sum(u * v, axis=1)), minlength=n * n_reg)
+    out = ang / (np.pi / 3.0) - count
+    return out if region is None else out.reshape(n, n_reg)
 
 
 def hilbert_index(points: Float[np.ndarray, "n 2"], order: int = 16) -> Int[np.ndarray, " n"]:

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from meshopt_jax.collapse import angle_deficits, collapse_sparse_vertices
+from meshopt_jax.collapse import collapse_sparse_vertices
 from meshopt_jax.flips import interior_edges
-from meshopt_jax.mesh import Mesh, signed_areas_host
+from meshopt_jax.mesh import Mesh, angle_deficits, signed_areas_host
 
 
 def strip(extra_x=None, bend=0.0):
@@ -34,6 +34,10 @@ def test_a_regular_lattice_has_no_deficit_inside_or_on_the_line():
     np.testing.assert_allclose(d[chain[1:-1]], 0.0, atol=1e-9)  # 3 triangles, 180 degrees
     inner = np.flatnonzero((pts[:, 1] < -1) & (pts[:, 1] > -3) & (pts[:, 0] > 1) & (pts[:, 0] < 9))
     np.testing.assert_allclose(d[inner], 0.0, atol=1e-9)  # 6 triangles, 360 degrees
+    # per side of the line: three triangles in 180 degrees on each
+    sides = angle_deficits(pts, tri, len(pts), inside.astype(np.int64), 2)
+    np.testing.assert_allclose(sides[chain[1:-1]], 0.0, atol=1e-9)
+    np.testing.assert_allclose(sides[inner, 1], 0.0, atol=1e-9)  # below the line: region 1
     out = collapse_sparse_vertices(pts, tri.astype(np.int32), chain, inside, np.ones(len(pts), bool))
     assert len(out[2]) == 0 and len(out[0]) == len(tri)
     assert out[0].dtype == np.int32  # a jitted energy keys on the dtype: a change would recompile
