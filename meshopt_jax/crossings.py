@@ -534,11 +534,12 @@ class _Walk:
             cc = c[s0 : s0 + chunk]
             A, d, l0 = self.A[cc, None, :], self.d[cc, None, :], self.lam0[cc, None]
             su, sw = _side(A, d, pu[None]), _side(A, d, pw[None])
+            sv = _side(A, d, pv[None])
+            # A zero-length segment gives inf / nan here, which the masks below drop.
             with np.errstate(divide="ignore", invalid="ignore"):
                 lam = _edge_param(A, d, pu[None], pw[None])
+                lv = ((pv[None] - A) * d).sum(-1) / (d * d).sum(-1)
             lam = np.where((su > 0) & (sw < 0) & (lam > l0) & (lam < 1), lam, np.inf)
-            sv = _side(A, d, pv[None])
-            lv = ((pv[None] - A) * d).sum(-1) / (d * d).sum(-1)
             lv = np.where((sv == 0) & (lv > l0) & (lv < 1), lv, np.inf)
             ke, kv = np.argmin(lam, axis=1), np.argmin(lv, axis=1)
             r = np.arange(len(cc))
