@@ -561,13 +561,12 @@ def optimize(
             scaled_curves = [_scaled_curve(c, scale) for c in curves]
             slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
             fixed3 = fixed2 | at_key | (snapped & ~np.isin(np.arange(len(points)), slide["index"]))
-            removable = snapped & ~fixed3
             domain_name = conform._curve_name(domain, next(k for k, c in enumerate(curves) if c is domain))
             w3p = None
             for k in range(polish_rounds):
                 if collapse_boundary:
-                    removed = run.collapse(points / scale, chains, domain_name, domain, removable)
-                    snapped[removed] = removable[removed] = False
+                    removed = run.collapse(points / scale, chains, domain_name, domain, snapped & ~fixed3)
+                    snapped[removed] = False
                     fixed3[removed] = True
                 slide = conform.slide_parameters(points / scale, scaled_curves, chains, snapped & ~at_key)
                 # f3 now measures the chord areas between the curve and its chain edges.
