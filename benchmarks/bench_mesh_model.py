@@ -77,7 +77,7 @@ def compile_section(r: dict) -> str:
         f"`mesh_model` on built-in {r['model']} (scaleref {r['scaleref']:g} m, {r['triangles']} triangles after trimming), "
         "run twice in one fresh process. 'compilations' is `history[i][\"compilations\"]` (energy traces since the "
         "run started: each is one compilation of a solve). The second run reuses the compiled solves "
-        "(same shapes); where the shapes differ (edge flips do not change them; a different polygon bucket does) it "
+        "(same shapes); where the shapes differ (edge flips and boundary collapses do not change them; a different polygon bucket does) it "
         "compiles again.\n\n" + "\n".join(rows) + "\n\n"
         f"Whole run: first {first['wall']:.1f} s, second {second['wall']:.1f} s; inner solves {tot1:.1f} s then {tot2:.1f} s, "
         f"so about {tot1 - tot2:.1f} s of the first run is compilation "
