@@ -13,15 +13,13 @@ import numpy as np
 
 from .mesh import Mesh, angle_deficits, radius_ratios_host, signed_areas_host
 
-__all__ = ["interior_edges", "flip_edges"]
+__all__ = ["interior_edges", "flip_edges", "VALENCE_TRADE"]
 
-# The "valence" criterion: a flip may not leave the pair's smaller q below this floor
-# (never a new sliver, even one better than the old) or below this fraction of what it
-# was; a gain of 0.1 in q counts as much as one unit of valence deviation. Chosen on the
-# built-in models (model2: q mean 0.963 -> 0.965).
-_VALENCE_Q_FLOOR = 0.5
-_VALENCE_Q_KEEP = 0.8
-_VALENCE_Q_WEIGHT = 10.0
+# The "valence" criterion's default trade: a flip may not leave the pair's smaller q
+# below a floor (never a new sliver, even one better than the old) or below a fraction
+# of what it was; a gain of 1 / weight in q counts as much as one unit of valence
+# deviation. Chosen on the built-in models (model2: q mean 0.963 -> 0.965).
+VALENCE_TRADE = (0.5, 0.8, 10.0)  # (q floor, kept fraction of q, q weight)
 
 
 def interior_edges(triangles: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -52,6 +50,7 @@ def flip_edges(
     max_rounds: int = 50,
     tol: float = 1e-9,
     criterion: str = "delaunay",
+    trade: tuple[float, float, float] = VALENCE_TRADE,
 ) -> tuple[Mesh, int]:
     """Flip interior edges until no flip helps; return ``(mesh, n_flips)``.
 
@@ -59,7 +58,9 @@ def flip_edges(
     ``"quality"`` flips where the smaller radius ratio q of the two triangles grows;
     ``"valence"`` flips where the triangle counts at the four vertices come closer to those
     of an equilateral mesh (6 around an inner vertex, 3 on each side of a straight curve),
-    with the change of q as a secondary term and a floor on q (see ``_valence_gain``).
+    with the change of q as a secondary term and a floor on q: ``trade = (floor, keep,
+    weight)``, a flip may leave the pair's worse q no lower than ``max(floor, keep * q)``
+    and a gain of ``1 / weight`` in q counts as one unit of valence (see ``_valence_gain``).
     ``protected`` is a ``(k, 2)`` array of edges (vertex pairs) that must stay. The number
     of triangles does not change, so a jitted energy keyed on shapes is reused.
     """
@@ -91,7 +92,7 @@ def flip_edges(
         elif criterion == "valence":
             if region is None:
                 region = _regions(tri, keep, n)
-            gain = _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2)
+            gain = _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2, trade)
         else:
             after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
             q_tri = radius_ratios_host(p, tri)
@@ -145,7 +146,7 @@ def _regions(tri: np.ndarray, keep: set, n: int) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
-def _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2) -> np.ndarray:
+def _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2, trade) -> np.ndarray:
     """Decrease of sum (count - target)^2 over the quad's four vertices if the edge is
     flipped; -inf where the flip would cost too much shape (host).
 
@@ -162,5 +163,6 @@ def _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2) -> np.ndarray:
     q_after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
     q_tri = radius_ratios_host(p, tri)
     q_before = np.minimum(q_tri[t1], q_tri[t2])
-    ok = q_after >= np.maximum(_VALENCE_Q_FLOOR, _VALENCE_Q_KEEP * q_before)
-    return np.where(ok, before - after + _VALENCE_Q_WEIGHT * (q_after - q_before), -np.inf)
+    floor, keep, weight = trade
+    ok = q_after >= np.maximum(floor, keep * q_before)
+    return np.where(ok, before - after + weight * (q_after - q_before), -np.inf)

@@ -34,11 +34,20 @@ DEFAULT_WEIGHTS = (1.0, 15.0, 1.0)
 # never accepts a step that makes one (energies.py guards only s <= 0). Each solve's guard
 # is the smaller of _Q_GUARD and half the worst q it starts from: no solve can take the
 # worst triangle below half of what it was (the floor penalty alone can be outweighed by
-# f3 at a domain corner), and a start that is already worse can still be solved.
+# f3 at a domain corner), and a start that is already worse can still be solved. The
+# polish solves do not lower the guard below the previous one's (``hold_guard``): halving
+# it each round let zigzag's corner triangle go 0.10, 0.05, 0.025 over three rounds.
 _Q_GUARD = 0.1
 # A solve that optimistix calls converged after a tiny backtracked step is run again
 # (solvers.solve): model1's stage 2 stopped so at step 134 of 400, 0.19 scl off the corner.
 _RESTARTS = 2
+# The polish's valence flips after its first solve (flips.flip_edges's trade: q floor,
+# kept fraction of q, q weight): a flip may take a pair's q to 0.6 of what it was where
+# the stages' flips keep 0.8, for the next solve to repair around the better valence.
+# model2 q mean 0.9679 -> 0.9709 (seeds 1, 2: 0.9698, 0.9729); at 1e6 triangles 0.970 ->
+# 0.972. Trading after the second solve too left unrepaired pairs at 1e6 (q min 0.56,
+# was 0.76), and trading in the stages as well took 1e6 to 0.962.
+_POLISH_TRADE = (0.5, 0.6, 3.0)
 
 # Inner-solve outcomes after which the mesh is still a good start for the next stage.
 _USABLE = ("successful", "max_steps_reached", "nonlinear_max_steps_reached")
@@ -290,9 +299,9 @@ class _Run:
     def mesh(self, y: np.ndarray) -> Mesh:
         return Mesh(y * self.scale, self.tri)
 
-    def flip(self, y: np.ndarray, protected=None, criterion: str | None = None) -> None:
+    def flip(self, y: np.ndarray, protected=None, criterion: str | None = None, trade=flips.VALENCE_TRADE) -> None:
         """Edge flips of the current mesh (the run's criterion by default), curve edges protected."""
-        mesh, n = flips.flip_edges(self.mesh(y), protected, criterion=criterion or self.flip_criterion)
+        mesh, n = flips.flip_edges(self.mesh(y), protected, criterion=criterion or self.flip_criterion, trade=trade)
         self.tri = np.asarray(mesh.triangles)
         self.flips += n
 
@@ -327,15 +336,23 @@ class _Run:
             polygons,
         )
 
-    def run(self, stage: str, rnd: int, y: np.ndarray, fixed: np.ndarray, weights, polygons, slide=None) -> SolveOutcome:
-        """One inner solve from scaled points ``y``; returns the outcome with ``y`` as points."""
+    def run(
+        self, stage: str, rnd: int, y: np.ndarray, fixed: np.ndarray, weights, polygons, slide=None, hold_guard=None
+    ) -> SolveOutcome:
+        """One inner solve from scaled points ``y``; returns the outcome with ``y`` as points.
+
+        ``hold_guard``: the q guard stays at least this (but below the start's worst q).
+        """
         modes = _Modes(self.gradient, self.size_gradient, self.with_fit)
         arrays, s0 = self._slide(len(y), slide)
         slide_arrays = {k: jnp.asarray(v) for k, v in arrays.items()}
         frame = (jnp.asarray(y), jnp.asarray(fixed), slide_arrays, jnp.asarray(self.vscale))
         y0 = (y / self.vscale[:, None], s0)
         # y is where the solve starts (sliding vertices' s0 maps back onto their positions).
-        q_guard = min(_Q_GUARD, 0.5 * float(radius_ratios_host(y, self.tri).min()))
+        q_start = float(radius_ratios_host(y, self.tri).min())
+        q_guard = min(_Q_GUARD, 0.5 * q_start)
+        if hold_guard is not None:
+            q_guard = min(_Q_GUARD, max(hold_guard, q_guard), 0.9 * q_start)
         args = self.args(frame, weights, polygons, q_guard)
 
         def progress(evaluations, energy):
@@ -348,6 +365,8 @@ class _Run:
             # The guard should make this impossible; never hand back a tangled mesh.
             out = dataclasses.replace(out, y=y, result="invalid_mesh_rejected")
         vals = np.array(out.values) if out.values else np.zeros((0, 4))
+        q_end = radius_ratios_host(out.y, self.tri)
+        q_end = q_end[self.mask > 0] if self.mask is not None else q_end  # the triangles that count
         record = {
             "stage": stage,
             "round": rnd,
@@ -364,6 +383,9 @@ class _Run:
             "flips": self.flips,
             "collapses": self.collapses,
             "weights": [float(w) for w in weights],
+            "q_start": q_start,
+            "q_guard": q_guard,
+            "q_min": float(q_end.min()),
         }
         if self.keep_meshes:
             record["points"] = out.y * self.scale
@@ -379,6 +401,13 @@ class _Run:
 
 
 _jit_positions = jax.jit(_positions)
+
+
+def _final_energy(out: SolveOutcome) -> float:
+    """The lowest total energy a solve evaluated (inf if none): its end point's, since the
+    line search accepts only decreases (within the Armijo margin of a rejected trial)."""
+    totals = [v[0] for v in out.values if np.isfinite(v[0])]
+    return float(min(totals)) if totals else np.inf
 
 
 def _scaled_curve(curve: Curve, scale: float) -> Curve:
@@ -563,6 +592,7 @@ def optimize(
             fixed3 = fixed2 | at_key | (snapped & ~np.isin(np.arange(len(points)), slide["index"]))
             domain_name = conform._curve_name(domain, next(k for k, c in enumerate(curves) if c is domain))
             w3p = None
+            best = None  # (energy, points, triangles, chains, snapped, fixed3) after the best solve
             for k in range(polish_rounds):
                 if collapse_boundary:
                     removed = run.collapse(points / scale, chains, domain_name, domain, snapped & ~fixed3)
@@ -582,14 +612,26 @@ def optimize(
                 # The mesh conforms now: only the triangles inside the domain count in f1, f2
                 # (the padding outside is trimmed off and must only stay valid).
                 run.mask = conform.inside_domain(run.mesh(points / scale), domain).astype(np.float64)
-                out = run.run("snap", k, points / scale, fixed3, (w1, w2, w3p or 0.0), polys, slide=slide)
+                guard = run.history[-1]["q_guard"] if k else None
+                out = run.run("snap", k, points / scale, fixed3, (w1, w2, w3p or 0.0), polys, slide=slide, hold_guard=guard)
                 run.mask = None
                 points = out.y * scale
+                energy = _final_energy(out)
+                if best is not None and not energy < best[0]:
+                    # The flips (and collapses) before this solve cost more than it won
+                    # back: keep the round before.
+                    _, points, run.tri, chains, snapped, fixed3 = best
+                    run.history[-1]["reverted"] = True
+                    break
+                best = (energy, points, run.tri.copy(), dict(chains), snapped.copy(), fixed3.copy())
                 before = run.flips
-                # Valence flips may lower a triangle's q (to no less than 0.5) for the next
-                # solve to repair; after the last solve only flips that raise the worse q.
-                last = k == polish_rounds - 1
-                run.flip(out.y, _all_chain_edges(chains), criterion="quality" if last else None)
+                # After the first solve, valence flips that may trade more shape than the
+                # stages' (see _POLISH_TRADE) for the next solve to repair; after the later
+                # solves only flips that raise the worse q.
+                if k == 0 and polish_rounds > 1:
+                    run.flip(out.y, _all_chain_edges(chains), criterion="valence", trade=_POLISH_TRADE)
+                else:
+                    run.flip(out.y, _all_chain_edges(chains), criterion="quality")
                 if run.flips == before:
                     break
             mesh_opt = run.mesh(points / scale)

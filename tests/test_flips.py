@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from meshopt_jax.flips import flip_edges, interior_edges
+from meshopt_jax.flips import VALENCE_TRADE, flip_edges, interior_edges
 from meshopt_jax.mesh import Mesh, radius_ratios_host, signed_areas_host
 
 # A long thin quad split along its long diagonal: both triangles are slivers.
@@ -114,3 +114,24 @@ def test_flips_end_where_no_edge_of_the_whole_mesh_gains(criterion, random_mesh)
     assert n1 > 0
     again, n2 = flip_edges(once, criterion=criterion)
     assert n2 == 0
+
+
+@pytest.mark.parametrize("t, flipped_by", [(0.5, {"default", "loose"}), (0.55, {"loose"}), (0.6, set())])
+def test_the_valence_trade_bounds_the_shape_a_flip_may_cost(t, flipped_by):
+    """One wrong flip in the lattice (valences 5, 5, 7, 7), then its new edge's end points
+    moved toward each other: the wrong pair's q rises and flipping back would cost more
+    shape the further they move. Flipping back keeps max(floor, keep * q) of the worse q."""
+    mesh = _lattice()
+    a, b, c, d = 30, 29, 17, 41  # edge (a, b) horizontal, c below and d above it
+    tri = np.array(mesh.triangles)
+    row = {frozenset(r): i for i, r in enumerate(tri.tolist())}
+    tri[row[frozenset((a, b, c))]], tri[row[frozenset((a, b, d))]] = [a, d, c], [d, b, c]
+    p = mesh.points.copy()
+    p[[c, d]] += t * (p[[c, d]].mean(axis=0) - p[[c, d]])
+    now = radius_ratios_host(p, np.array([[a, d, c], [d, b, c]])).min()
+    back = radius_ratios_host(p, np.array([[a, b, c], [b, a, d]])).min()
+    assert 0.5 < back < now  # flipping back lowers the worse q: by 0.82, 0.70, 0.60 of it
+    for name, trade in (("default", VALENCE_TRADE), ("loose", (0.5, 0.65, 3.0))):
+        out, n = flip_edges(Mesh(p, tri), criterion="valence", trade=trade)
+        assert (n == 1) == (name in flipped_by), (name, back / now)
+        assert _counts(out)[[a, b, c, d]].tolist() == ([6, 6, 6, 6] if n else [5, 5, 7, 7])

@@ -5,9 +5,10 @@ import jax
 import numpy as np
 import pytest
 
-from meshopt_jax import examples, geometry, mesh_model, quality_report, sizing
+from meshopt_jax import conform, examples, geometry, mesh_model, quality_report, sizing
 from meshopt_jax.curves import Curve
 from meshopt_jax.initial import initial_mesh
+from meshopt_jax.mesh import Mesh, radius_ratios_host, signed_areas_host
 from meshopt_jax.optimize import optimize
 from meshopt_jax.sizing import VelocityModel
 
@@ -110,6 +111,23 @@ def test_boundary_collapses_reuse_the_compiled_polish_solve(small_runs):
     pairs = [(a, b) for a, b in zip(snaps, snaps[1:]) if b["collapses"] > a["collapses"]]
     assert pairs
     assert len({h["compilations"] for h in snaps}) == 1
+
+
+def test_the_q_guard_halves_per_solve_but_not_round_after_round(small_runs):
+    *_, runs = small_runs
+    for res in runs.values():
+        prev = None
+        for h in res.history:
+            assert 0 < h["q_guard"] < h["q_start"]
+            halved = min(0.1, 0.5 * h["q_start"])
+            if h["stage"] != "snap" or prev is None:
+                assert h["q_guard"] == halved
+            else:  # the polish keeps the last solve's guard while its start allows
+                assert h["q_guard"] == min(0.1, max(prev, halved), 0.9 * h["q_start"])
+            if h["stage"] == "snap":
+                prev = h["q_guard"]
+            # the solve ends above its guard
+            assert h["q_min"] > h["q_guard"]
 
 
 def test_compilations_stay_bounded(small_runs):
@@ -236,9 +254,9 @@ def test_builtin_models_reach_the_quality_bars(name):
     rep = quality_report(res.mesh, ex.model, ex.curves, size=size)
     assert res.status == "ok"
     assert q.min() >= 0.5
-    # Measured q mean: model1 0.9708, model2 0.968, zigzag_smooth 0.973 (the issue asks
-    # 0.97; model2's curve-side triangles fall short, see the optimiser issue's note).
-    assert q.mean() >= 0.96
+    # The issue asks q mean >= 0.97; measured 0.9731, 0.9709, 0.9759 (model1, model2,
+    # zigzag_smooth), 0.001 left for run-to-run variation of the discrete flips.
+    assert q.mean() >= 0.969
     assert rep["f1"] <= 0.10
     assert di.min() >= 0.5
     # The issue asks 0.05 scl; measured 0.033 to 0.045 over the models and runs (the
@@ -259,3 +277,47 @@ def test_builtin_models_without_snapping_follow_the_curves(name):
     # The issue asks 0.3 scl; measured 0.031 to 0.035 with the key vertices held.
     for fit in rep["curves"].values():
         assert fit["max"] <= 0.15
+
+
+def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
+    """Spoil the mesh between the first two polish solves (flip every edge it can, the
+    wrong way): the second solve ends at a higher energy, so the first one's mesh is kept."""
+    from meshopt_jax import flips
+
+    model, curves, scaleref = small_problem()
+    size = sizing.size_field(model, scaleref=scaleref)
+    start = initial_mesh(model, curves, size=size)
+    real = flips.flip_edges
+    calls = {"polish": 0}
+
+    def spoiling(mesh, protected=None, criterion="delaunay", trade=flips.VALENCE_TRADE, **kw):
+        out = real(mesh, protected, criterion=criterion, trade=trade, **kw)
+        if trade == flips.VALENCE_TRADE or calls["polish"]:  # only the polish trades more
+            return out
+        calls["polish"] += 1
+        tri = np.array(out[0].triangles)
+        t1, k1, t2, k2 = flips.interior_edges(tri)
+        a, b = tri[t1, k1], tri[t1, (k1 + 1) % 3]
+        c, d = tri[t1, (k1 + 2) % 3], tri[t2, (k2 + 2) % 3]
+        keep = set(map(tuple, np.sort(protected, axis=1).tolist()))
+        used = np.zeros(len(tri), bool)
+        p = mesh.points
+        for e in range(len(t1)):
+            if used[t1[e]] or used[t2[e]] or (min(a[e], b[e]), max(a[e], b[e])) in keep:
+                continue
+            n1, n2 = [a[e], d[e], c[e]], [d[e], b[e], c[e]]
+            if min(signed_areas_host(p, np.array([n1, n2]))) > 0:
+                tri[t1[e]], tri[t2[e]] = n1, n2
+                used[t1[e]] = used[t2[e]] = True
+        return Mesh(p, tri), out[1] + int(used.sum() // 2)
+
+    monkeypatch.setattr(flips, "flip_edges", spoiling)
+    res = optimize(start, model, curves, size=size, keep_meshes=True)
+    snaps = [h for h in res.history if h["stage"] == "snap"]
+    assert calls["polish"] == 1 and len(snaps) == 2
+    assert snaps[1].get("reverted") and not snaps[0].get("reverted")
+    assert min(snaps[1]["total"]) >= min(snaps[0]["total"])
+    # The result is the first polish solve's mesh, trimmed: same triangle count and q.
+    kept = Mesh(snaps[0]["points"], snaps[0]["triangles"])
+    q_kept = radius_ratios_host(kept.points, kept.triangles)[conform.inside_domain(kept, curves[0])]
+    np.testing.assert_allclose(np.sort(radius_ratios_host(res.points, res.triangles)), np.sort(q_kept))
