@@ -497,7 +497,10 @@ def optimize(
             then gives the final mesh: model2's q min is 0.695 after 400 steps, 0.657
             after 200).
         fixed: stage 1's fixed vertices; default ``mesh.fixed`` or the mesh boundary.
-        polish_rounds: at most this many (solve, edge flips) rounds after snapping.
+        polish_rounds: at most this many (solve, edge flips) rounds after snapping; the
+            flips after the first solve trade more shape for valence (``_POLISH_TRADE``),
+            the later ones only raise q, and a round that ends at a higher energy than the
+            one before is undone (the run keeps the earlier mesh).
         keep_meshes: store ``points`` and ``triangles`` (metres) after each inner solve in
             the history, for plots and gradient comparisons along the run.
         chord_weight: the final (snapped) solve keeps f3, now the areas between the curve
