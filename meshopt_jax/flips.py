@@ -92,11 +92,13 @@ def flip_edges(
         elif criterion == "valence":
             if region is None:
                 region = _regions(tri, keep, n)
-            gain = _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2, trade)
+                # count - target per vertex and region; a flip changes only the counts
+                # (its quad's angle sums stay), so it is updated below, not recomputed.
+                dev = -angle_deficits(p, tri, n, region, int(region.max()) + 1)
+            gain = _valence_gain(p, tri, dev, region, a, b, c, d, new1, new2, t1, t2, trade)
         else:
             after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
-            q_tri = radius_ratios_host(p, tri)
-            gain = after - np.minimum(q_tri[t1], q_tri[t2])
+            gain = after - np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
         cand = gain > tol
         if keep:
             key = np.minimum(a, b) * n + np.maximum(a, b)
@@ -124,6 +126,10 @@ def flip_edges(
         chosen = np.asarray(chosen, dtype=np.int64)
         tri[t1[chosen]] = new1[chosen]
         tri[t2[chosen]] = new2[chosen]
+        if criterion == "valence":
+            r = region[t1[chosen]]
+            for v, step in ((a, -1.0), (b, -1.0), (c, 1.0), (d, 1.0)):
+                np.add.at(dev, (v[chosen], r), step)
         total += len(chosen)
         dirty[:] = False
         dirty[np.concatenate([a[chosen], b[chosen], c[chosen], d[chosen]])] = True
@@ -146,23 +152,22 @@ def _regions(tri: np.ndarray, keep: set, n: int) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
-def _valence_gain(p, tri, region, a, b, c, d, new1, new2, t1, t2, trade) -> np.ndarray:
+def _valence_gain(p, tri, dev, region, a, b, c, d, new1, new2, t1, t2, trade) -> np.ndarray:
     """Decrease of sum (count - target)^2 over the quad's four vertices if the edge is
     flipped; -inf where the flip would cost too much shape (host).
 
     count: triangles at a vertex on the flipped edge's side of the protected (curve) edges;
     target: their angle sum over 60 degrees (6 inside, 3 on each side of a straight curve
-    or on a straight boundary), the count of an equilateral mesh. Flipping (a, b) to (c, d)
-    takes one triangle from a and b and gives one to c and d.
+    or on a straight boundary), the count of an equilateral mesh; ``dev`` (n, regions)
+    holds count - target. Flipping (a, b) to (c, d) takes one triangle from a and b and
+    gives one to c and d.
     """
-    dev = -angle_deficits(p, tri, len(p), region, int(region.max()) + 1)  # count - target, (n, regions)
     r = region[t1]
     da, db, dc, dd = (dev[v, r] for v in (a, b, c, d))
     before = da**2 + db**2 + dc**2 + dd**2
     after = (da - 1) ** 2 + (db - 1) ** 2 + (dc + 1) ** 2 + (dd + 1) ** 2
     q_after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
-    q_tri = radius_ratios_host(p, tri)
-    q_before = np.minimum(q_tri[t1], q_tri[t2])
+    q_before = np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
     floor, keep, weight = trade
     ok = q_after >= np.maximum(floor, keep * q_before)
     return np.where(ok, before - after + weight * (q_after - q_before), -np.inf)
