@@ -89,16 +89,18 @@ def flip_edges(
         new2 = np.stack([d, b, c], axis=1)
         if criterion == "delaunay":
             gain = _opposite_angle(p, tri, t1, k1) + _opposite_angle(p, tri, t2, k2) - np.pi
-        elif criterion == "valence":
+        else:
+            # the worse q of each pair, flipped and as it is
+            after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
+            before = np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
+            gain = after - before
+        if criterion == "valence":
             if region is None:
                 region = _regions(tri, keep, n)
                 # count - target per vertex and region; a flip changes only the counts
                 # (its quad's angle sums stay), so it is updated below, not recomputed.
                 dev = -angle_deficits(p, tri, n, region, int(region.max()) + 1)
-            gain = _valence_gain(p, tri, dev, region, a, b, c, d, new1, new2, t1, t2, trade)
-        else:
-            after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
-            gain = after - np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
+            gain = _valence_gain(dev, region[t1], (a, b, c, d), after, before, trade)
         cand = gain > tol
         if keep:
             key = np.minimum(a, b) * n + np.maximum(a, b)
@@ -152,22 +154,20 @@ def _regions(tri: np.ndarray, keep: set, n: int) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
-def _valence_gain(p, tri, dev, region, a, b, c, d, new1, new2, t1, t2, trade) -> np.ndarray:
+def _valence_gain(dev, r, quad, q_after, q_before, trade) -> np.ndarray:
     """Decrease of sum (count - target)^2 over the quad's four vertices if the edge is
-    flipped; -inf where the flip would cost too much shape (host).
+    flipped, plus the weighted change of the pair's worse q; -inf where the flip would
+    cost too much shape (host).
 
     count: triangles at a vertex on the flipped edge's side of the protected (curve) edges;
     target: their angle sum over 60 degrees (6 inside, 3 on each side of a straight curve
     or on a straight boundary), the count of an equilateral mesh; ``dev`` (n, regions)
-    holds count - target. Flipping (a, b) to (c, d) takes one triangle from a and b and
-    gives one to c and d.
+    holds count - target, ``r`` is each edge's region. Flipping (a, b) to (c, d) takes one
+    triangle from a and b and gives one to c and d.
     """
-    r = region[t1]
-    da, db, dc, dd = (dev[v, r] for v in (a, b, c, d))
+    da, db, dc, dd = (dev[v, r] for v in quad)
     before = da**2 + db**2 + dc**2 + dd**2
     after = (da - 1) ** 2 + (db - 1) ** 2 + (dc + 1) ** 2 + (dd + 1) ** 2
-    q_after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
-    q_before = np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
     floor, keep, weight = trade
     ok = q_after >= np.maximum(floor, keep * q_before)
     return np.where(ok, before - after + weight * (q_after - q_before), -np.inf)
