@@ -97,7 +97,7 @@ def plot_mesh(
             if values.shape != (mesh.n_triangles,):
                 raise ValueError(f"layer must have shape ({mesh.n_triangles},), got {values.shape}")
             n = int(values.max()) + 1 if len(values) else 1
-            kw = dict(cmap="tab10" if n <= 10 else "tab20", vmin=-0.5, vmax=n - 0.5)
+            kw = dict(cmap=_layer_colours(n), vmin=-0.5, vmax=n - 0.5)
             label = "layer"
         elif color_by == "q":
             values = triangle_quality(mesh)["q"]
@@ -112,7 +112,8 @@ def plot_mesh(
             kw = dict(cmap="RdBu_r", vmin=1.0 - spread, vmax=1.0 + spread)
             label = "di / scl"
         pc = ax.tripcolor(x, z, mesh.triangles, facecolors=np.asarray(values, dtype=float), **kw)
-        ax.figure.colorbar(pc, ax=ax, label=label, shrink=0.8)
+        ticks = np.arange(n) if color_by == "layer" and n <= 20 else None  # one per layer
+        ax.figure.colorbar(pc, ax=ax, label=label, shrink=0.8, ticks=ticks)
     lw = float(np.clip(60.0 / np.sqrt(max(mesh.n_triangles, 1)), 0.1, 0.8))
     ax.triplot(x, z, mesh.triangles, "-", color="w" if color_by is None and model is not None else "k",
                lw=lw, alpha=0.8)
@@ -126,6 +127,16 @@ def plot_mesh(
     ax.set_ylabel("depth z (m)")
     ax.set_title(f"{mesh.n_points} points, {mesh.n_triangles} triangles", fontsize="small")
     return ax
+
+
+def _layer_colours(n: int):
+    """A colormap of n distinct light colours, one per layer tag 0..n-1, so that the curves
+    (drawn in the saturated default colours) stand out on them."""
+    import matplotlib
+    from matplotlib.colors import ListedColormap
+
+    base = matplotlib.colormaps["Pastel1" if n <= 9 else "Set3" if n <= 12 else "tab20"]
+    return ListedColormap(base.colors[:n], name="layers") if n <= 20 else base.resampled(n)
 
 
 def plot_histograms(mesh: Mesh, size: SizeField, axes=None):

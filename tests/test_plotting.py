@@ -38,6 +38,10 @@ def test_plot_mesh(setup, tmp_path, color_by):
     layer = (mesh.points[mesh.triangles].mean(axis=1)[:, 1] > 400).astype(int)
     ax = plot_mesh(mesh, model, curves, color_by=color_by, layer=layer, size=size)
     assert ax.get_ylim()[0] > ax.get_ylim()[1]  # depth down
+    if color_by == "layer":  # one colour and one colour-bar tick per layer
+        bar = ax.collections[0].colorbar
+        assert bar.cmap.N == 2
+        np.testing.assert_array_equal(bar.get_ticks(), [0, 1])
     save(ax.figure, tmp_path, f"mesh_{color_by}")
 
 
