@@ -39,29 +39,25 @@ def _corners(x: Float[Array, " n"], z: Float[Array, " n"], tri: Int[Array, "b 3"
     return x[i0], x[i1], x[i2], z[i0], z[i1], z[i2]
 
 
-def _split(tri, data, chunk: int):
-    """(full chunks (c, chunk, ...), remainder (r, ...)) of the triangles and their data."""
-    m = tri.shape[0]
-    c = m // chunk
-    head = jax.tree.map(lambda a: a[: c * chunk].reshape((c, chunk) + a.shape[1:]), (tri, data))
-    tail = jax.tree.map(lambda a: a[c * chunk :], (tri, data))
-    return c, head, tail
-
-
-def _chunk(head, i):
-    return jax.tree.map(lambda a: a[i], head)
+def _slice(tree, start, size: int):
+    """Triangles [start, start + size) of every (m, ...) leaf; a view, not a copy of the head."""
+    return jax.tree.map(lambda a: jax.lax.dynamic_slice_in_dim(a, start, size, 0), tree)
 
 
 def _forward(terms: Terms, chunk: int, x, z, tri, data, params):
-    c, head, tail = _split(tri, data, chunk)
+    m = tri.shape[0]
+    c, r = divmod(m, chunk)
 
     def one(t, d):
         return terms(_corners(x, z, t), d, params)
 
+    parts = []
     if c:
-        total = jax.lax.fori_loop(1, c, lambda i, s: s + one(*_chunk(head, i)), one(*_chunk(head, 0)))
-        return total + one(*tail) if tail[0].shape[0] else total
-    return one(*tail)
+        first = one(*_slice((tri, data), 0, chunk))
+        parts.append(jax.lax.fori_loop(1, c, lambda i, s: s + one(*_slice((tri, data), i * chunk, chunk)), first))
+    if r:
+        parts.append(one(*_slice((tri, data), c * chunk, r)))
+    return parts[0] if len(parts) == 1 else parts[0] + parts[1]
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1, 7))
@@ -75,41 +71,28 @@ def _sums_fwd(terms, chunk, x, z, tri, data, params, data_grad):
 
 def _sums_bwd(terms, chunk, data_grad, res, ct):
     x, z, tri, data, params = res
-    c, head, tail = _split(tri, data, chunk)
+    m = tri.shape[0]
+    c, r = divmod(m, chunk)
 
-    def one(carry, t, d):
-        gx, gz = carry
+    def one(carry, start, size):
+        gx, gz, gdata = carry
+        t, d = _slice((tri, data), start, size)
         _, vjp = jax.vjp(lambda cs, d: terms(cs, d, params), _corners(x, z, t), d)
         g, gd = vjp(ct)
         gx = gx.at[t[:, 0]].add(g[0]).at[t[:, 1]].add(g[1]).at[t[:, 2]].add(g[2])
         gz = gz.at[t[:, 0]].add(g[3]).at[t[:, 1]].add(g[4]).at[t[:, 2]].add(g[5])
-        return (gx, gz), gd
-
-    carry = (jnp.zeros_like(x), jnp.zeros_like(z))
-    parts = []
-    if c:
-
-        def body(i, state):
-            carry, gdata = state
-            carry, gd = one(carry, *_chunk(head, i))
-            if data_grad:
-                gdata = jax.tree.map(lambda a, b: jax.lax.dynamic_update_index_in_dim(a, b, i, 0), gdata, gd)
-            return carry, gdata
-
-        gdata = jax.tree.map(jnp.zeros_like, head[1]) if data_grad else None
-        carry, gdata = jax.lax.fori_loop(0, c, body, (carry, gdata))
         if data_grad:
-            parts.append(jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), gdata))
-    if tail[0].shape[0]:
-        carry, gd = one(carry, *tail)
-        parts.append(gd)
-    if data_grad:
-        gdata = parts[0] if len(parts) == 1 else jax.tree.map(lambda *a: jnp.concatenate(a), *parts)
-    else:
-        gdata = jax.tree.map(jnp.zeros_like, data)
-    gparams = jax.tree.map(jnp.zeros_like, params)
-    gx, gz = carry
-    return gx, gz, None, gdata, gparams
+            gdata = jax.tree.map(lambda a, b: jax.lax.dynamic_update_slice_in_dim(a, b, start, 0), gdata, gd)
+        return gx, gz, gdata
+
+    gdata = jax.tree.map(jnp.zeros_like, data)
+    carry = (jnp.zeros_like(x), jnp.zeros_like(z), gdata)
+    if c:
+        carry = jax.lax.fori_loop(0, c, lambda i, cr: one(cr, i * chunk, chunk), carry)
+    if r:
+        carry = one(carry, c * chunk, r)
+    gx, gz, gdata = carry
+    return gx, gz, None, gdata, jax.tree.map(jnp.zeros_like, params)
 
 
 _sums.defvjp(_sums_fwd, _sums_bwd)
