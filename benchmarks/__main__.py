@@ -80,7 +80,9 @@ def main(argv=None) -> dict[str, str]:
     def solvers():
         from benchmarks import bench_solvers
 
-        body, _ = bench_solvers.run("model1", None, max_steps=400, bfgs=True, plot=write)
+        models = ("model1",) if args.quick else ("model1", "model2", "zigzag_smooth")
+        body, _ = bench_solvers.run(models, None, max_steps=400, bfgs=True, plot=write,
+                                    overhead_sizes=(1e4,) if args.quick else (1e5, 1e6))
         return {"Solvers": body}
 
     def end_to_end():
