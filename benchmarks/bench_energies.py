@@ -42,7 +42,7 @@ def _timed(vg, args, repeat):
     t0 = time.perf_counter()
     jax.block_until_ready(vg(*args))
     compile_s = time.perf_counter() - t0
-    return compile_s, timeit(lambda: jax.block_until_ready(vg(*args)), repeat)
+    return compile_s, timeit(lambda: jax.block_until_ready(vg(*args)), 3 * repeat)
 
 
 def bench(mesh: Mesh, repeat: int, with_f3: bool) -> dict:
@@ -53,9 +53,9 @@ def bench(mesh: Mesh, repeat: int, with_f3: bool) -> dict:
     if not with_f3:
         vg = jax.jit(jax.value_and_grad(energies.size_shape_energy))
         out["compile"], out["jax"] = _timed(vg, (p, t, s, 1.0, 15.0), repeat)
-        out["numpy"] = timeit(lambda: reference.f12_g12(mesh.points, mesh.triangles, scl, 1.0, 15.0), max(1, repeat // 2))
+        out["numpy"] = timeit(lambda: reference.f12_g12(mesh.points, mesh.triangles, scl, 1.0, 15.0), repeat)
         # JAX again after NumPy, so that both see the same machine load; the median of the two medians.
-        out["jax"] = 0.5 * (out["jax"] + timeit(lambda: jax.block_until_ready(vg(p, t, s, 1.0, 15.0)), repeat))
+        out["jax"] = 0.5 * (out["jax"] + timeit(lambda: jax.block_until_ready(vg(p, t, s, 1.0, 15.0)), 3 * repeat))
         return out
     P = curve_polygons(mesh, wavy_curves(mesh))
     out["polygons"] = int(P.n_used_polygons)
@@ -72,7 +72,7 @@ def bench(mesh: Mesh, repeat: int, with_f3: bool) -> dict:
         f3, g3 = reference.f3_g3_thesis(mesh.points, P)
         return f12 + f3, g12 + g3
 
-    out["numpy"] = timeit(ref, max(1, repeat // 2))
+    out["numpy"] = timeit(ref, repeat)
     return out
 
 

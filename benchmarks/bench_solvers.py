@@ -280,21 +280,30 @@ def run(models=("model1", "model2", "zigzag_smooth"), scaleref: float | None = N
         fig, axes = plt.subplots(1, len(models), figsize=(4.2 * len(models), 3.8), squeeze=False)
         for ax, model in zip(axes[0], models):
             rs = [r for r in results if r["model"] == model]
+            lowest = min(r["best"] for r in rs)
             for r in rs:
                 v = r["values"][:, 0]
                 ok = np.isfinite(v)
-                ax.plot(np.flatnonzero(ok) + 1, np.minimum.accumulate(v[ok]) - 0.999 * r["common"], label=r["name"])
+                gap = (np.minimum.accumulate(v[ok]) - lowest) / lowest
+                keep = gap > 0  # the log axis drops the solver that reached the lowest energy once it has
+                ax.plot((np.flatnonzero(ok) + 1)[keep], gap[keep], label=r["name"])
+            for g in GAPS:
+                ax.axhline((1 + g) * rs[0]["common"] / lowest - 1, color="0.6", lw=0.6, ls=":")
             ax.set_xscale("log")
             ax.set_yscale("log")
             ax.set_xlabel("function evaluations")
             ax.set_title(f"{model}, {rs[0]['triangles']} triangles", fontsize=10)
             ax.grid(True, which="both", alpha=0.3)
-        axes[0][0].set_ylabel("best f1 + 15 f2 so far - 0.999 E")
+        axes[0][0].set_ylabel("(best f1 + 15 f2 so far - lowest) / lowest")
         axes[0][0].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(HERE / "solvers.png", dpi=110)
         plt.close(fig)
-        body += "\n\n![energy against evaluations](solvers.png)"
+        body += (
+            "\n\nThe plot: the best energy so far, as its relative distance to the lowest energy any solver "
+            "reached, against evaluations; the dotted lines are the table's four levels.\n\n"
+            "![energy against evaluations](solvers.png)"
+        )
     return body, results
 
 
