@@ -1,10 +1,12 @@
 """Solvers on the same jitted energy: optx.LBFGS, optx.BFGS, optax L-BFGS (zoom line search), SciPy L-BFGS-B.
 
 The problem is stage-1-like: f1 + 15 f2 on the initial mesh of each built-in model, in the
-optimiser's scaled coordinates (metres / median scl), the box-boundary vertices fixed,
-scl sampled once at the initial centroids (constant per triangle). Every solver calls the
-same jitted energy (a debug callback records each evaluation), from the same start, with
-at most ``max_steps`` steps.
+optimiser's variables (metres / median scl, each free vertex's coordinates divided by its
+own scl / median: the optimiser's diagonal preconditioner), the box-boundary vertices
+fixed, scl sampled once at the initial centroids (constant per triangle). Every solver
+calls the same jitted energy (a debug callback records each evaluation), from the same
+start, with at most ``max_steps`` steps. :func:`step_overhead` measures what each L-BFGS
+costs per step outside the energy, at large sizes.
 
 Run: python -m benchmarks.bench_solvers [--models model1 model2 zigzag_smooth] [--no-write]
 Writes the "Solvers" section of benchmarks/RESULTS.md and benchmarks/solvers.png.
@@ -44,7 +46,8 @@ def problem(model: str, scaleref: float | None):
     """(y0, energy, minq, mesh): the stage-1-like problem in the optimiser's variables (host + traced).
 
     As ``optimize._Run`` poses it: coordinates in metres / median scl, each free vertex's
-    divided by its own scl / median (the diagonal preconditioner), box-boundary vertices fixed.
+    coordinates divided by its own scl / median (the diagonal preconditioner), box-boundary
+    vertices fixed.
     """
     ex = examples.load(model)
     s = scaleref or ex.scaleref

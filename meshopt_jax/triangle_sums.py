@@ -10,7 +10,9 @@ VJP of one chunk, scattering each chunk's corner gradients into the vertex gradi
 it goes. At 1e6 triangles this halves the time of a value-and-gradient call of f1 + f2
 (benchmarks/bench_energies.py); at 1e5, where the whole arrays fit in the cache, it is
 the same. Inside the optimiser's compiled L-BFGS loop the gain is smaller (measured: none
-at 1e5, about a fifth of the step time at 1e6, on a noisy machine).
+at 1e5, about a fifth of the step time at 1e6, on a noisy machine). Each chunk is a
+dynamic slice of the (m, 3) triangles and the data: reshaping the first c * chunk rows into
+(c, chunk, ...) instead copied them on every call (a quarter of the time at 1e6).
 """
 
 from __future__ import annotations
