@@ -57,7 +57,7 @@ def _forward(terms: Terms, chunk: int, x, z, tri, data, params):
     if c:
         first = one(*_slice((tri, data), 0, chunk))
         parts.append(jax.lax.fori_loop(1, c, lambda i, s: s + one(*_slice((tri, data), i * chunk, chunk)), first))
-    if r:
+    if r or not c:  # the remainder (all of an empty mesh: zero sums)
         parts.append(one(*_slice((tri, data), c * chunk, r)))
     return parts[0] if len(parts) == 1 else parts[0] + parts[1]
 
@@ -87,13 +87,15 @@ def _sums_bwd(terms, chunk, data_grad, res, ct):
             gdata = jax.tree.map(lambda a, b: jax.lax.dynamic_update_slice_in_dim(a, b, start, 0), gdata, gd)
         return gx, gz, gdata
 
-    gdata = jax.tree.map(jnp.zeros_like, data)
-    carry = (jnp.zeros_like(x), jnp.zeros_like(z), gdata)
+    # the data's gradient buffer is carried only when it is filled
+    carry = (jnp.zeros_like(x), jnp.zeros_like(z), jax.tree.map(jnp.zeros_like, data) if data_grad else None)
     if c:
         carry = jax.lax.fori_loop(0, c, lambda i, cr: one(cr, i * chunk, chunk), carry)
     if r:
         carry = one(carry, c * chunk, r)
     gx, gz, gdata = carry
+    if not data_grad:
+        gdata = jax.tree.map(jnp.zeros_like, data)
     return gx, gz, None, gdata, jax.tree.map(jnp.zeros_like, params)
 
 
