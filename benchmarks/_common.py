@@ -92,7 +92,7 @@ def lattice_mesh(n_triangles: float, seed: int = 0):
     """A jittered-lattice Delaunay mesh of about ``n_triangles`` triangles, vertices shuffled."""
     from scipy.spatial import Delaunay
 
-    from meshopt_jax.mesh import Mesh
+    from meshopt_jax._mesh import Mesh
 
     rng = np.random.default_rng(seed)
     k = int(np.sqrt(n_triangles / 2)) + 1

@@ -18,10 +18,10 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from benchmarks._common import machine, timeit, write_section
-from meshopt_jax.crossings import curve_polygons, find_crossings
-from meshopt_jax.energies import size_shape_energy
-from meshopt_jax.fit import fit_energy
-from meshopt_jax.mesh import Mesh
+from meshopt_jax._crossings import curve_polygons, find_crossings
+from meshopt_jax._energies import size_shape_energy
+from meshopt_jax._fit import fit_energy
+from meshopt_jax._mesh import Mesh
 
 
 def lattice_mesh(k: int, seed: int = 0) -> Mesh:
@@ -60,7 +60,7 @@ def main(quick: bool = False, write: bool = True) -> str:
             else:
                 hi = mid
         curve = wavy_curve(lo, 2 * h)
-        from meshopt_jax import crossings as _cx
+        from meshopt_jax import _crossings as _cx
 
         _cx._CONNECTIVITY_CACHE.clear()
         t0 = time.perf_counter()

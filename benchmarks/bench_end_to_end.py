@@ -28,7 +28,7 @@ MODULE = "benchmarks.bench_end_to_end"
 def scaleref_for(target: float) -> float:
     """scaleref giving about ``target`` triangles inside model2's domain (host)."""
     from meshopt_jax import examples
-    from meshopt_jax.sizing import expected_triangles, size_field
+    from meshopt_jax._sizing import expected_triangles, size_field
 
     ex = examples.load("model2")
     s = ex.scaleref
@@ -56,7 +56,7 @@ def worker_meshopt(scaleref: float) -> dict:
 
     jax.config.update("jax_enable_x64", True)
     from meshopt_jax import examples, mesh_model
-    from meshopt_jax.sizing import size_field
+    from meshopt_jax._sizing import size_field
 
     ex = examples.load("model2")
     field = size_field(ex.model, scaleref=scaleref)
@@ -76,7 +76,7 @@ def gmsh_mesh(ex, field):
     """Mesh model2's domain with Gmsh: OCC surface cut by the interfaces, size = sqrt(3) scl (host)."""
     import gmsh
 
-    from meshopt_jax.mesh import Mesh
+    from meshopt_jax._mesh import Mesh
 
     gmsh.initialize(["-noenv"])
     try:
@@ -138,7 +138,7 @@ def worker_gmsh(scaleref: float) -> dict:
 
     jax.config.update("jax_enable_x64", True)
     from meshopt_jax import examples
-    from meshopt_jax.sizing import size_field
+    from meshopt_jax._sizing import size_field
 
     ex = examples.load("model2")
     field = size_field(ex.model, scaleref=scaleref)

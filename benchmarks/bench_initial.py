@@ -18,8 +18,8 @@ import scipy
 
 from benchmarks._common import machine, write_section
 from meshopt_jax import examples
-from meshopt_jax.initial import initial_mesh
-from meshopt_jax.sizing import expected_triangles, size_field
+from meshopt_jax._initial import initial_mesh
+from meshopt_jax._sizing import expected_triangles, size_field
 
 TITLE = "Initial mesh"
 

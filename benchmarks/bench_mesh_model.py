@@ -30,7 +30,7 @@ def worker(model: str, gradient: str, repeats: int, scaleref: float | None) -> d
     import numpy as np
 
     from meshopt_jax import examples, mesh_model, quality_report
-    from meshopt_jax.sizing import size_field
+    from meshopt_jax._sizing import size_field
 
     ex = examples.load(model)
     s = scaleref or ex.scaleref

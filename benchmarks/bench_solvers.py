@@ -30,9 +30,9 @@ import scipy.optimize  # noqa: E402
 
 from benchmarks._common import HERE, machine, write_section  # noqa: E402
 from meshopt_jax import examples, geometry  # noqa: E402
-from meshopt_jax.energies import rms  # noqa: E402
-from meshopt_jax.initial import initial_mesh  # noqa: E402
-from meshopt_jax.sizing import size_field  # noqa: E402
+from meshopt_jax._energies import rms  # noqa: E402
+from meshopt_jax._initial import initial_mesh  # noqa: E402
+from meshopt_jax._sizing import size_field  # noqa: E402
 
 RTOL, ATOL = 1e-8, 1e-5  # the optimiser's defaults (solvers.SolverOptions)
 _REC: list[tuple[float, float, float]] = []

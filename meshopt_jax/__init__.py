@@ -3,19 +3,19 @@
 float64 is not switched on here; call ``jax.config.update("jax_enable_x64", True)`` first.
 """
 
-from . import examples
-from .crossings import Polygons, curve_polygons, find_crossings, locate_points
-from .curves import Curve
-from .energies import shape_energy, size_energy, size_shape_energy
-from .fit import fit_energy, normalised_weight, polygon_areas
-from .flips import flip_edges
-from .initial import initial_mesh, size_adapted_mesh
-from .io import read_mesh, write_mesh
-from .mesh import Mesh
-from .optimize import DEFAULT_WEIGHTS, MeshResult, mesh_model, optimize
-from .plotting import plot_comparison, plot_histograms, plot_history, plot_mesh, plot_model
-from .quality import curve_distances, quality_report
-from .sizing import (
+from . import _examples as examples
+from ._crossings import Polygons, curve_polygons, find_crossings, locate_points
+from ._curves import Curve
+from ._energies import shape_energy, size_energy, size_shape_energy
+from ._fit import fit_energy, normalised_weight, polygon_areas
+from ._flips import flip_edges
+from ._initial import initial_mesh, size_adapted_mesh
+from ._io import read_mesh, write_mesh
+from ._mesh import Mesh
+from ._optimize import DEFAULT_WEIGHTS, MeshResult, mesh_model, optimize
+from ._plotting import plot_comparison, plot_histograms, plot_history, plot_mesh, plot_model
+from ._quality import curve_distances, quality_report
+from ._sizing import (
     SizeField,
     VelocityModel,
     check_triangle_count,

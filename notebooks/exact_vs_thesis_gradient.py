@@ -64,8 +64,8 @@ from IPython.display import Markdown, display
 
 import meshopt_jax as mj
 from meshopt_jax import examples
-from meshopt_jax.gradient_check import gradient_errors_along
-from meshopt_jax.quality import triangle_quality
+from meshopt_jax._gradient_check import gradient_errors_along
+from meshopt_jax._quality import triangle_quality
 
 plt.rcParams["figure.dpi"] = 64
 

@@ -18,7 +18,7 @@ from scipy.spatial import Delaunay
 
 def _random_delaunay(n: int = 300, seed: int = 0, jitter: float = 0.25):
     """A Delaunay mesh of jittered lattice points in [0, 1000] x [0, 800] metres (ccw)."""
-    from meshopt_jax.mesh import Mesh
+    from meshopt_jax._mesh import Mesh
 
     rng = np.random.default_rng(seed)
     k = int(np.ceil(np.sqrt(n)))

@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from meshopt_jax import cli
-from meshopt_jax.io import read_mesh
+from meshopt_jax import _cli as cli
+from meshopt_jax._io import read_mesh
 
 from test_optimize import small_problem
 
@@ -89,5 +89,5 @@ def test_bad_input_gives_one_line_and_status_2(small_files, tmp_path, capsys):
 
 
 def test_console_script_help():
-    out = subprocess.run([sys.executable, "-m", "meshopt_jax.cli", "run", "--help"], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run([sys.executable, "-m", "meshopt_jax._cli", "run", "--help"], capture_output=True, text=True, check=True).stdout
     assert "meshopt-jax run -o mesh.msh" in out and "curves file (JSON)" in out

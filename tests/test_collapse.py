@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from meshopt_jax.collapse import collapse_sparse_vertices
-from meshopt_jax.flips import interior_edges
-from meshopt_jax.mesh import Mesh, angle_deficits, signed_areas_host
+from meshopt_jax._collapse import collapse_sparse_vertices
+from meshopt_jax._flips import interior_edges
+from meshopt_jax._mesh import Mesh, angle_deficits, signed_areas_host
 
 
 def strip(extra_x=None, bend=0.0):

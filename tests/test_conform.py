@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from meshopt_jax import conform
-from meshopt_jax.curves import Curve
-from meshopt_jax.mesh import Mesh, signed_areas_host
+from meshopt_jax import _conform as conform
+from meshopt_jax._curves import Curve
+from meshopt_jax._mesh import Mesh, signed_areas_host
 
 
 def _grid_mesh(n=11, size=100.0, jitter=0.0, seed=0):

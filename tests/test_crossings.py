@@ -5,8 +5,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from meshopt_jax.crossings import NODE_CROSSING, NODE_POINT, NODE_VERTEX, curve_polygons, find_crossings, locate_points, triangle_neighbours
-from meshopt_jax.mesh import Mesh
+from meshopt_jax._crossings import NODE_CROSSING, NODE_POINT, NODE_VERTEX, curve_polygons, find_crossings, locate_points, triangle_neighbours
+from meshopt_jax._mesh import Mesh
 
 from conftest import _random_delaunay
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from meshopt_jax.curves import Curve
-from meshopt_jax.sizing import VelocityModel
+from meshopt_jax._curves import Curve
+from meshopt_jax._sizing import VelocityModel
 
 SQUARE = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
 

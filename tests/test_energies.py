@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from meshopt_jax import energies, reference
-from meshopt_jax.mesh import Mesh
+from meshopt_jax import _energies as energies, _reference as reference
+from meshopt_jax._mesh import Mesh
 
 
 def _scl(mesh, seed=0):

@@ -7,8 +7,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from meshopt_jax import examples  # noqa: E402
-from meshopt_jax.plotting import plot_model  # noqa: E402
-from meshopt_jax.sizing import expected_triangles, size_field  # noqa: E402
+from meshopt_jax._plotting import plot_model  # noqa: E402
+from meshopt_jax._sizing import expected_triangles, size_field  # noqa: E402
 
 
 def box_polygon(box):

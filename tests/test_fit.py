@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from meshopt_jax.crossings import curve_polygons
-from meshopt_jax.fit import fit_energy, normalised_weight, polygon_areas
-from meshopt_jax.reference import f3_g3_thesis
+from meshopt_jax._crossings import curve_polygons
+from meshopt_jax._fit import fit_energy, normalised_weight, polygon_areas
+from meshopt_jax._reference import f3_g3_thesis
 
 
 class _C:
@@ -112,8 +112,8 @@ def test_normalised_weight():
 
 
 def test_host_f3_equals_the_jax_f3(random_mesh):
-    from meshopt_jax.crossings import curve_polygons
-    from meshopt_jax.fit import fit_energy, fit_energy_host
+    from meshopt_jax._crossings import curve_polygons
+    from meshopt_jax._fit import fit_energy, fit_energy_host
 
     mesh = random_mesh(300, seed=11)
     x = np.linspace(-50.0, 1050.0, 40)

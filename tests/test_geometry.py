@@ -3,7 +3,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from meshopt_jax import geometry
+from meshopt_jax import _geometry as geometry
 
 EQUI = jnp.array([[[0.0, 0.0], [1.0, 0.0], [0.5, np.sqrt(3) / 2]]])
 RIGHT = jnp.array([[[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]]])

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from meshopt_jax.crossings import curve_polygons
-from meshopt_jax.gradient_check import gradient_error, gradient_errors_along
-from meshopt_jax.mesh import Mesh
-from meshopt_jax.sizing import VelocityModel, size_field
+from meshopt_jax._crossings import curve_polygons
+from meshopt_jax._gradient_check import gradient_error, gradient_errors_along
+from meshopt_jax._mesh import Mesh
+from meshopt_jax._sizing import VelocityModel, size_field
 
 
 class _C:

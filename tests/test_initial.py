@@ -5,11 +5,11 @@ import logging
 import numpy as np
 import pytest
 
-from meshopt_jax import examples, geometry
-from meshopt_jax.curves import Curve
-from meshopt_jax.initial import initial_mesh, size_adapted_mesh
-from meshopt_jax.mesh import Mesh
-from meshopt_jax.sizing import VelocityModel, expected_triangles, size_field
+from meshopt_jax import examples, _geometry as geometry
+from meshopt_jax._curves import Curve
+from meshopt_jax._initial import initial_mesh, size_adapted_mesh
+from meshopt_jax._mesh import Mesh
+from meshopt_jax._sizing import VelocityModel, expected_triangles, size_field
 
 
 def host_quality(points, triangles, scl_fn):
@@ -177,7 +177,7 @@ def test_large_count_allowed_only_on_request():
 
 
 def test_on_curves_puts_fixed_vertices_on_every_curve():
-    from meshopt_jax import conform, examples, sizing
+    from meshopt_jax import _conform as conform, examples, _sizing as sizing
 
     ex = examples.load("model2")
     size = sizing.size_field(ex.model, scaleref=ex.scaleref)

@@ -2,8 +2,8 @@ import meshio
 import numpy as np
 import pytest
 
-from meshopt_jax.io import read_mesh, write_mesh
-from meshopt_jax.mesh import Mesh
+from meshopt_jax._io import read_mesh, write_mesh
+from meshopt_jax._mesh import Mesh
 
 
 def two_layer_mesh(n=6, side=600.0):

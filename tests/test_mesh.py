@@ -2,8 +2,8 @@ import meshio
 import numpy as np
 import pytest
 
-from meshopt_jax import energies
-from meshopt_jax.mesh import Mesh, hilbert_index
+from meshopt_jax import _energies as energies
+from meshopt_jax._mesh import Mesh, hilbert_index
 
 SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 CCW = np.array([[0, 1, 2], [0, 2, 3]])
@@ -103,8 +103,8 @@ def test_mesh_is_a_pytree(random_mesh):
 
 
 def test_host_radius_ratio_matches_the_jax_one(random_mesh):
-    from meshopt_jax import geometry
-    from meshopt_jax.mesh import radius_ratios_host
+    from meshopt_jax import _geometry as geometry
+    from meshopt_jax._mesh import radius_ratios_host
 
     mesh = random_mesh(200, seed=5)
     np.testing.assert_allclose(

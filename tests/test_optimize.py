@@ -5,12 +5,12 @@ import jax
 import numpy as np
 import pytest
 
-from meshopt_jax import conform, examples, geometry, mesh_model, quality_report, sizing
-from meshopt_jax.curves import Curve
-from meshopt_jax.initial import initial_mesh
-from meshopt_jax.mesh import Mesh, radius_ratios_host, signed_areas_host
-from meshopt_jax.optimize import optimize
-from meshopt_jax.sizing import VelocityModel
+from meshopt_jax import _conform as conform, examples, _geometry as geometry, mesh_model, quality_report, _sizing as sizing
+from meshopt_jax._curves import Curve
+from meshopt_jax._initial import initial_mesh
+from meshopt_jax._mesh import Mesh, radius_ratios_host, signed_areas_host
+from meshopt_jax._optimize import optimize
+from meshopt_jax._sizing import VelocityModel
 
 
 def small_problem():
@@ -147,7 +147,7 @@ def test_snap_false_keeps_the_thesis_result(small_runs):
     assert res.fit_before_snap is not None
     # From a start seeded on the curves, the vertices on the domain corners and the
     # horizon's ends stay on them.
-    from meshopt_jax.conform import _key_points
+    from meshopt_jax._conform import _key_points
 
     seeded = optimize(initial_mesh(model, curves, size=size, on_curves=True), model, curves, size=size, snap=False)
     keys = _key_points(curves)
@@ -161,7 +161,7 @@ def test_energy_parts_match_a_numpy_evaluation(random_mesh):
     differences."""
     import jax.numpy as jnp
 
-    from meshopt_jax.optimize import FLOOR_DI, FLOOR_Q, _energy_parts, _Modes
+    from meshopt_jax._optimize import FLOOR_DI, FLOOR_Q, _energy_parts, _Modes
 
     mesh = random_mesh(200, seed=4)
     lo, hi = mesh.points.min(0), mesh.points.max(0)
@@ -222,7 +222,7 @@ def test_energy_parts_match_a_numpy_evaluation(random_mesh):
     ],
 )
 def test_bad_requests_fail_before_any_solve(kwargs, message, monkeypatch):
-    from meshopt_jax import solvers
+    from meshopt_jax import _solvers as solvers
 
     model, curves, _ = small_problem()
     monkeypatch.setattr(solvers, "solve", lambda *a, **k: pytest.fail("a solve ran"))
@@ -238,7 +238,7 @@ def test_curve_outside_the_model_fails_before_any_solve():
 
 
 def test_dense_bfgs_is_refused_for_large_meshes():
-    from meshopt_jax.solvers import SolverOptions, check_solver_size
+    from meshopt_jax._solvers import SolverOptions, check_solver_size
 
     with pytest.raises(ValueError, match="dense BFGS on 100000 variables"):
         check_solver_size(SolverOptions(name="bfgs"), 100_000)
@@ -282,7 +282,7 @@ def test_builtin_models_without_snapping_follow_the_curves(name):
 def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
     """Spoil the mesh between the first two polish solves (flip every edge it can, the
     wrong way): the second solve ends at a higher energy, so the first one's mesh is kept."""
-    from meshopt_jax import flips
+    from meshopt_jax import _flips as flips
 
     model, curves, scaleref = small_problem()
     size = sizing.size_field(model, scaleref=scaleref)

@@ -6,10 +6,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from meshopt_jax.curves import Curve
-from meshopt_jax.mesh import Mesh
-from meshopt_jax.plotting import plot_comparison, plot_histograms, plot_history, plot_mesh
-from meshopt_jax.sizing import SizeField, VelocityModel
+from meshopt_jax._curves import Curve
+from meshopt_jax._mesh import Mesh
+from meshopt_jax._plotting import plot_comparison, plot_histograms, plot_history, plot_mesh
+from meshopt_jax._sizing import SizeField, VelocityModel
 
 
 @pytest.fixture

@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from meshopt_jax import energies
-from meshopt_jax.curves import Curve
-from meshopt_jax.mesh import Mesh
-from meshopt_jax.quality import (
+from meshopt_jax import _energies as energies
+from meshopt_jax._curves import Curve
+from meshopt_jax._mesh import Mesh
+from meshopt_jax._quality import (
     TIME_STEP_CONSTANT,
     QualityReport,
     curve_distances,
@@ -16,7 +16,7 @@ from meshopt_jax.quality import (
     quality_report,
     triangle_quality,
 )
-from meshopt_jax.sizing import SizeField, VelocityModel
+from meshopt_jax._sizing import SizeField, VelocityModel
 
 VP = 1500.0
 

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from meshopt_jax.sizing import (
+from meshopt_jax._sizing import (
     EQUILATERAL_AREA_FACTOR,
     SizeField,
     VelocityModel,

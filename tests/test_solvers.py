@@ -3,8 +3,8 @@
 import jax.numpy as jnp
 import numpy as np
 
-from meshopt_jax.optimize import FLOOR_DI, FLOOR_Q, _floor_penalty
-from meshopt_jax.solvers import SolverOptions, solve
+from meshopt_jax._optimize import FLOOR_DI, FLOOR_Q, _floor_penalty
+from meshopt_jax._solvers import SolverOptions, solve
 
 SCALES = jnp.asarray(np.geomspace(1.0, 30.0, 20))
 

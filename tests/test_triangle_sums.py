@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from meshopt_jax import geometry
-from meshopt_jax.triangle_sums import triangle_sums
+from meshopt_jax import _geometry as geometry
+from meshopt_jax._triangle_sums import triangle_sums
 
 
 def _terms(c, data, params):

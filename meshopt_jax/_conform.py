@@ -16,9 +16,9 @@ from matplotlib.path import Path
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .curves import Curve
-from .flips import interior_edges
-from .mesh import Mesh, radius_ratios_host, signed_areas_host
+from ._curves import Curve
+from ._flips import interior_edges
+from ._mesh import Mesh, radius_ratios_host, signed_areas_host
 
 __all__ = [
     "curve_chains",
@@ -48,7 +48,7 @@ def curve_chains(mesh: Mesh, curves: Sequence[Curve]) -> dict[str, np.ndarray]:
     vertex it passes through, or for an edge crossing the nearer end of that edge;
     repeats and immediate back-steps removed. Curve points inside triangles add nothing.
     """
-    from .crossings import NODE_CROSSING, NODE_POINT, NODE_VERTEX, find_crossings
+    from ._crossings import NODE_CROSSING, NODE_POINT, NODE_VERTEX, find_crossings
 
     cr = find_crossings(mesh, curves)
     pts = mesh.points

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .crossings import NODE_CROSSING, NODE_VERTEX, Polygons
+from ._crossings import NODE_CROSSING, NODE_VERTEX, Polygons
 
 __all__ = ["fit_energy", "polygon_areas", "node_positions", "normalised_weight"]
 
@@ -106,7 +106,7 @@ def fit_energy_host(points: np.ndarray, polygons: Polygons) -> float:
     Same value as :func:`fit_energy`, without compiling anything: the optimiser uses it
     between solves (weight normalisation, stopping test).
     """
-    from .crossings import _node_positions_host
+    from ._crossings import _node_positions_host
 
     pos = _node_positions_host(
         np.asarray(points), np.asarray(polygons.kind), np.asarray(polygons.i), np.asarray(polygons.j),

@@ -37,8 +37,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
-from .mesh import signed_areas_host
-from .progress import ProgressFn, reporter
+from ._mesh import signed_areas_host
+from ._progress import ProgressFn, reporter
 
 __all__ = ["initial_mesh", "size_adapted_mesh"]
 
@@ -133,7 +133,7 @@ def _with_stops(pts: np.ndarray, extra: np.ndarray, tol: float) -> tuple[np.ndar
 
 def _junctions(curves, i: int) -> np.ndarray:
     """Where the other curves cross or end on curve ``i`` (host)."""
-    from .conform import _intersections, _loop_points
+    from ._conform import _intersections, _loop_points
 
     mine = _loop_points(curves[i])
     out = [_intersections(mine, _loop_points(c)) for j, c in enumerate(curves) if j != i]
@@ -144,7 +144,7 @@ def _curve_points(curve, hfun, box, junctions=None) -> np.ndarray:
     """Host: points along a polyline at the local spacing h (integral of ds/h in equal
     steps between its corners and the ``junctions`` on it, where other curves meet it),
     inside the box. Closed curves are walked round once."""
-    from .curves import Curve
+    from ._curves import Curve
 
     pts = np.vstack([curve.points, curve.points[:1]]) if curve.closed else curve.points
     # Curve.corners gives vertex indices (not a mask): every corner is a stop, so a vertex
@@ -363,7 +363,7 @@ def size_adapted_mesh(
 
 def _domain_curve(curves):
     """Host: the curves as a tuple and the first closed one (the domain)."""
-    from .curves import Curve
+    from ._curves import Curve
 
     if isinstance(curves, Curve):
         curves = (curves,)
@@ -421,8 +421,8 @@ def initial_mesh(
     To use a mesh made elsewhere (Gmsh, Triangle, ...) instead, build it with
     ``Mesh.from_file(path)`` or ``Mesh(points, triangles, fixed, orient=True)``.
     """
-    from .mesh import Mesh
-    from .sizing import SizeField, VelocityModel, check_triangle_count, expected_triangles, size_field
+    from ._mesh import Mesh
+    from ._sizing import SizeField, VelocityModel, check_triangle_count, expected_triangles, size_field
 
     if not isinstance(model, VelocityModel):
         raise ValueError(f"model must be a VelocityModel, got {type(model).__name__}")

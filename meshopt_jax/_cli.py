@@ -41,7 +41,7 @@ class UserError(Exception):
 
 def read_curves(path) -> list:
     """Curves from a JSON file: a list of {"points": [[x, z], ...], "closed": bool, "name": str}."""
-    from .curves import Curve
+    from ._curves import Curve
 
     try:
         data = json.loads(Path(path).read_text())
@@ -71,7 +71,7 @@ def write_curves(path, curves) -> None:
 
 def _load_problem(args):
     """(model, curves, scaleref-or-None, size-or-None, name) from the arguments."""
-    from . import examples, sizing
+    from . import _examples as examples, _sizing as sizing
 
     if args.velocity:
         if args.model:
@@ -131,9 +131,9 @@ def _progress_logger() -> logging.Logger:
 def _cmd_run(args) -> int:
     if args.max_steps is not None and args.max_steps < 1:
         raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
-    from . import io, quality
-    from .optimize import mesh_model
-    from .sizing import size_field
+    from . import _io as io, _quality as quality
+    from ._optimize import mesh_model
+    from ._sizing import size_field
 
     model, curves, scaleref, size, name = _load_problem(args)
     if size is None:
@@ -164,7 +164,7 @@ def _cmd_run(args) -> int:
         Path(args.report).write_text(json.dumps(dict(report), indent=1, default=float))
         log.info("wrote %s", args.report)
     if args.plot:
-        from . import plotting
+        from . import _plotting as plotting
 
         fig = plotting.plot_mesh(result.mesh, model, curves, color_by="layer", layer=result.layer).figure
         fig.savefig(args.plot, dpi=150, bbox_inches="tight")
@@ -173,7 +173,7 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_quality(args) -> int:
-    from . import io, quality
+    from . import _io as io, _quality as quality
 
     path = Path(args.mesh)
     if not path.exists():
@@ -188,7 +188,7 @@ def _cmd_quality(args) -> int:
 
 
 def _cmd_examples(args) -> int:
-    from . import examples
+    from . import _examples as examples
 
     for n in examples.names():
         ex = examples.load(n)
@@ -197,7 +197,7 @@ def _cmd_examples(args) -> int:
 
 
 def _cmd_figures(args) -> int:
-    from .figures import thesis_figures
+    from ._figures import thesis_figures
 
     log = _progress_logger()
     for path in thesis_figures(args.outdir, progress=lambda msg: log.info("figures: %s", msg)):

@@ -10,9 +10,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .curves import Curve
-from .mesh import Mesh
-from .sizing import SizeField, VelocityModel
+from ._curves import Curve
+from ._mesh import Mesh
+from ._sizing import SizeField, VelocityModel
 
 __all__ = ["plot_model", "plot_mesh", "plot_histograms", "plot_history", "plot_comparison"]
 
@@ -79,7 +79,7 @@ def plot_mesh(
     ratio (0 to 1); ``"di_over_scl"`` by di / scl, which needs ``size`` (a diverging map
     centred on 1). Returns the Axes.
     """
-    from .quality import triangle_quality
+    from ._quality import triangle_quality
 
     if color_by not in (None, "layer", "q", "di_over_scl"):
         raise ValueError(f"color_by must be None, 'layer', 'q' or 'di_over_scl', got {color_by!r}")
@@ -141,7 +141,7 @@ def _layer_colours(n: int):
 
 def plot_histograms(mesh: Mesh, size: SizeField, axes=None):
     """Histograms of the radius ratio q and of di / scl (scl at the centroids); returns the two Axes."""
-    from .quality import triangle_quality
+    from ._quality import triangle_quality
 
     if axes is None:
         axes = _new_axes(2, figsize=(10, 3.5))

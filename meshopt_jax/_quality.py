@@ -16,10 +16,10 @@ import numpy as np
 from jaxtyping import Float, Int
 from scipy.spatial import cKDTree
 
-from .crossings import locate_points
-from .curves import Curve
-from .mesh import Mesh
-from .sizing import SizeField, VelocityModel, size_field
+from ._crossings import locate_points
+from ._curves import Curve
+from ._mesh import Mesh
+from ._sizing import SizeField, VelocityModel, size_field
 
 __all__ = [
     "QualityReport",
@@ -257,8 +257,8 @@ def _fit_energy(mesh: Mesh, curves: Sequence[Curve]) -> float:
     """f3 of the mesh against the curves (eq. 5-15), in m^4, on the host."""
     if not curves:
         return 0.0
-    from .crossings import curve_polygons
-    from .fit import fit_energy_host
+    from ._crossings import curve_polygons
+    from ._fit import fit_energy_host
 
     return fit_energy_host(mesh.points, curve_polygons(mesh, list(curves)))
 

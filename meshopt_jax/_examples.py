@@ -13,8 +13,8 @@ import functools
 
 import numpy as np
 
-from .curves import Curve
-from .sizing import VelocityModel
+from ._curves import Curve
+from ._sizing import VelocityModel
 
 __all__ = ["Example", "names", "load"]
 

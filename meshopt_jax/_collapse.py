@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import angle_deficits, radius_ratios_host, signed_areas_host
+from ._mesh import angle_deficits, radius_ratios_host, signed_areas_host
 
 __all__ = ["collapse_sparse_vertices"]
 

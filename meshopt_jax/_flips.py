@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import Mesh, angle_deficits, radius_ratios_host, signed_areas_host
+from ._mesh import Mesh, angle_deficits, radius_ratios_host, signed_areas_host
 
 __all__ = ["interior_edges", "flip_edges", "VALENCE_TRADE"]
 

@@ -34,9 +34,9 @@ def thesis_figures(outdir, progress=None) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
-    from . import examples, plotting, sizing
-    from .initial import initial_mesh
-    from .optimize import optimize
+    from . import _examples as examples, _plotting as plotting, _sizing as sizing
+    from ._initial import initial_mesh
+    from ._optimize import optimize
 
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)

@@ -29,7 +29,7 @@ from collections.abc import Mapping
 import numpy as np
 from jaxtyping import Int
 
-from .mesh import Mesh
+from ._mesh import Mesh
 
 __all__ = ["write_mesh", "read_mesh"]
 
@@ -120,7 +120,7 @@ def write_mesh(
         meshio.write(path, m, file_format="gmsh22", binary=False)
         return
 
-    from .quality import triangle_quality
+    from ._quality import triangle_quality
 
     tq = triangle_quality(mesh)
     cells = [("triangle", tri)] + [("line", e) for e in edges.values()]

@@ -13,8 +13,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from . import geometry
-from .triangle_sums import triangle_sums
+from . import _geometry as geometry
+from ._triangle_sums import triangle_sums
 
 __all__ = ["size_energy", "shape_energy", "rms", "root_mean", "size_shape_energy"]
 

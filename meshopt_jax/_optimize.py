@@ -19,12 +19,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import collapse, conform, crossings, energies, fit, flips, geometry, quality, sizing
-from .curves import Curve
-from .mesh import Mesh, radius_ratios_host, signed_areas_host
-from .progress import reporter
-from .solvers import TRACE_COUNT, SolveOutcome, SolverOptions, solve
-from .triangle_sums import triangle_sums
+from . import _collapse as collapse, _conform as conform, _crossings as crossings, _energies as energies, _fit as fit, _flips as flips, _geometry as geometry, _quality as quality, _sizing as sizing
+from ._curves import Curve
+from ._mesh import Mesh, radius_ratios_host, signed_areas_host
+from ._progress import reporter
+from ._solvers import TRACE_COUNT, SolveOutcome, SolverOptions, solve
+from ._triangle_sums import triangle_sums
 
 __all__ = ["MeshResult", "optimize", "mesh_model", "DEFAULT_WEIGHTS"]
 
@@ -683,7 +683,7 @@ def mesh_model(
     Bad input (a curve outside the model, scaleref <= 0, too many triangles) is refused
     before any solve.
     """
-    from .initial import initial_mesh
+    from ._initial import initial_mesh
 
     if scaleref is not None and not (np.isfinite(scaleref) and scaleref > 0):
         raise ValueError(f"scaleref must be a finite number > 0 (metres), got {scaleref}")

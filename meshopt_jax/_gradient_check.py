@@ -28,9 +28,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import energies, fit, geometry, sizing
-from .crossings import NODE_CROSSING, curve_polygons
-from .mesh import Mesh
+from . import _energies as energies, _fit as fit, _geometry as geometry, _sizing as sizing
+from ._crossings import NODE_CROSSING, curve_polygons
+from ._mesh import Mesh
 
 __all__ = ["gradient_error", "gradient_errors_along", "f3_gradients"]
 
@@ -73,7 +73,7 @@ def _length_scale(points, triangles, size) -> float:
     """The length the coordinates are divided by: the optimiser's (a power of two near the
     median scl at the vertices), or the RMS edge length without a size field."""
     if size is not None:
-        from .optimize import solver_scale
+        from ._optimize import solver_scale
 
         return solver_scale(size, points)
     c = points[triangles]
