@@ -1,0 +1,300 @@
+"""Grouped, immutable, validated options of the pipeline (host).
+
+Each group is a frozen dataclass, validated on construction and hashable (the energy and
+solve groups key compiled solves). The tuning constants of the method live here, each
+with the measurement behind it; nowhere else. ``Options`` holds one of each group;
+``Options.replace(weights=..., max_steps=...)`` sets fields by their flat name, which is
+what the command line and short scripts want.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+from ._errors import MeshoptError
+
+__all__ = [
+    "DEFAULT_WEIGHTS",
+    "EnergyOptions",
+    "SolveOptions",
+    "Stage2Options",
+    "PolishOptions",
+    "InitialMeshOptions",
+    "Options",
+]
+
+#: (w1, w2, w3) of eq. 5-18a: size, shape, fit. w2 = 15 is the thesis's choice for shape
+#: over size; w3 is then normalised by eqs. 5-19, 5-20.
+DEFAULT_WEIGHTS = (1.0, 15.0, 1.0)
+
+
+def _number(value, name: str, *, low: float = 0.0, strict: bool = False, high: float | None = None) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise MeshoptError(f"{name} must be a number, got {value!r}") from None
+    bad = not math.isfinite(v) or (v <= low if strict else v < low) or (high is not None and v > high)
+    if bad:
+        rel = ">" if strict else ">="
+        upper = f" and <= {high:g}" if high is not None else ""
+        raise MeshoptError(f"{name} must be a finite number {rel} {low:g}{upper}, got {value!r}")
+    return v
+
+
+def _integer(value, name: str, *, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float) or int(value) != value:
+        raise MeshoptError(f"{name} must be an integer >= {low}, got {value!r}")
+    if value < low:
+        raise MeshoptError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _choice(value, name: str, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise MeshoptError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+    return value
+
+
+def _trade(value, name: str) -> tuple[float, float, float]:
+    try:
+        floor, keep, weight = value
+    except (TypeError, ValueError):
+        raise MeshoptError(f"{name} must be (q floor, kept fraction of q, q weight), got {value!r}") from None
+    return (_number(floor, f"{name}[0]", high=1.0), _number(keep, f"{name}[1]", high=1.0), _number(weight, f"{name}[2]"))
+
+
+def _set(obj, **values) -> None:
+    for k, v in values.items():
+        object.__setattr__(obj, k, v)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnergyOptions:
+    """The energy every inner solve minimises (eq. 5-18a plus our floor and guard).
+
+    Attributes:
+        weights: (w1, w2, w3) of eq. 5-18a; w3 is normalised by eqs. 5-19, 5-20.
+        w3_offset: added to ordf3 in eq. 5-20 (a positive offset lowers w3n).
+        gradient: "exact" (autodiff through f3's crossing points) or "thesis" (eqs. 5-16,
+            5-17: crossing points held constant).
+        size_gradient: "exact", or "thesis" (scl constant per triangle, after eq. 5-5).
+        floor_weight: weight of sum_t relu(floor_q - q)^2 + relu(floor_di - di/scl)^2
+            (beyond the thesis: f1, f2 are means, so one triangle in 1e5 could collapse);
+            0 minimises the thesis's energy exactly.
+        floor_q, floor_di: where that floor penalty starts acting.
+        chord_weight: the snapped solves keep f3, now the areas between each curve and its
+            chord edges, at this fraction of its freshly normalised weight: enough to
+            shorten chords where the curve bends, not so much that it spoils shape.
+        q_guard: the energy is +inf where a triangle's q is below a guard, so the line
+            search never accepts such a step. Each solve's guard is the smaller of this
+            and half the worst q it starts from; the snapped solves do not lower it below
+            the previous one's (halving it each round let zigzag's corner triangle go
+            0.10, 0.05, 0.025 over three rounds).
+    """
+
+    weights: tuple[float, float, float] = DEFAULT_WEIGHTS
+    w3_offset: int = 0
+    gradient: str = "exact"
+    size_gradient: str = "exact"
+    floor_weight: float = 1.0
+    floor_q: float = 0.5
+    floor_di: float = 0.5
+    chord_weight: float = 0.1
+    q_guard: float = 0.1
+
+    def __post_init__(self):
+        try:
+            w = tuple(self.weights)
+        except TypeError:
+            w = (self.weights,)
+        if len(w) != 3:
+            raise MeshoptError(f"weights must be three finite numbers >= 0 (w1 w2 w3), got {self.weights!r}")
+        _set(self, weights=tuple(_number(x, f"weights[{k}]") for k, x in enumerate(w)))
+        _set(self, w3_offset=_integer(self.w3_offset, "w3_offset", low=-1000))
+        _choice(self.gradient, "gradient", ("exact", "thesis"))
+        _choice(self.size_gradient, "size_gradient", ("exact", "thesis"))
+        _set(self, floor_weight=_number(self.floor_weight, "floor_weight"))
+        _set(self, floor_q=_number(self.floor_q, "floor_q", high=1.0), floor_di=_number(self.floor_di, "floor_di"))
+        _set(self, chord_weight=_number(self.chord_weight, "chord_weight"))
+        _set(self, q_guard=_number(self.q_guard, "q_guard", strict=True, high=1.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class SolveOptions:
+    """One inner minimisation (optimistix L-BFGS or dense BFGS).
+
+    Attributes:
+        solver: "lbfgs" or "bfgs" (dense; refused above ``BFGS_MAX_VARIABLES``).
+        rtol, atol: optimistix's Cauchy tolerances on the change of the scaled coordinates
+            (1e-4 is 1e-4 of a median element) and of the energy.
+        max_steps: each run's step budget; None: 200 with snapping (the same q, f1,
+            di / scl and fit as 400 on the built-in models and on model2 at 1e4 and 1e5
+            triangles, in 0.6 of the time), 400 without (stage 2 then gives the final
+            mesh: model2's q min is 0.695 after 400 steps, 0.657 after 200).
+        restarts: optimistix stops on small changes of y and f, which a step the
+            backtracking search shrank far also gives; such a solve is run again from
+            where it stopped with a fresh history at most this often (model1's stage 2
+            stopped so at step 134 of 400, 0.19 scl off a corner).
+        history_length: L-BFGS's number of stored (s, y) pairs.
+        progress_every: evaluations between two progress reports of a solve.
+    """
+
+    solver: str = "lbfgs"
+    rtol: float = 1e-8
+    atol: float = 1e-5
+    max_steps: int | None = None
+    restarts: int = 2
+    history_length: int = 10
+    progress_every: int = 100
+
+    def __post_init__(self):
+        _choice(self.solver, "solver", ("lbfgs", "bfgs"))
+        _set(self, rtol=_number(self.rtol, "rtol"), atol=_number(self.atol, "atol"))
+        if self.max_steps is not None:
+            _set(self, max_steps=_integer(self.max_steps, "max_steps", low=1))
+        _set(self, restarts=_integer(self.restarts, "restarts", low=0))
+        _set(self, history_length=_integer(self.history_length, "history_length", low=1))
+        _set(self, progress_every=_integer(self.progress_every, "progress_every", low=1))
+
+    def steps(self, snap: bool) -> int:
+        """The step budget of each run (see ``max_steps``)."""
+        if self.max_steps is not None:
+            return self.max_steps
+        return 200 if snap else 400
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage2Options:
+    """Stage 2's outer loop (figures 5-8, 5-9) and the edge flips between its solves.
+
+    Attributes:
+        max_rounds: at most this many (crossing search, solve, flips) rounds; the loop
+            also stops when the crossing structure repeats or f3 stops decreasing.
+        f3_decrease: a round whose f3 is not below this fraction of the last one's ends it.
+        flip_trade: the valence flips' (q floor, kept fraction of q, q weight): a flip may
+            leave the pair's worse q no lower than max(floor, kept * q), and a gain of
+            1 / weight in q counts as one unit of valence. Chosen on the built-in models
+            (model2 q mean 0.963 -> 0.965).
+    """
+
+    max_rounds: int = 6
+    f3_decrease: float = 0.999
+    flip_trade: tuple[float, float, float] = (0.5, 0.8, 10.0)
+
+    def __post_init__(self):
+        _set(self, max_rounds=_integer(self.max_rounds, "max_rounds", low=1))
+        _set(self, f3_decrease=_number(self.f3_decrease, "f3_decrease", strict=True, high=1.0))
+        _set(self, flip_trade=_trade(self.flip_trade, "flip_trade"))
+
+
+@dataclasses.dataclass(frozen=True)
+class PolishOptions:
+    """The snap step and the polish rounds after it (not in the thesis).
+
+    Attributes:
+        snap: move the vertices along each curve onto it and let them slide along it in
+            the polish solves (conforming output). False returns the thesis's result,
+            except that vertices seeded on key points (corners, junctions) stay there.
+        polish_rounds: at most this many (collapses, solve, flips) rounds; a round that
+            ends at a higher energy than the one before is undone.
+        collapse_boundary: before each polish solve, collapse the domain curve's vertices
+            with two triangles inside where an equilateral mesh has three (flips cannot
+            remove that defect).
+        polish_trade: the valence flips after the first polish solve (see
+            ``Stage2Options.flip_trade``) may take a pair's q to 0.6 of what it was, for
+            the next solve to repair: model2 q mean 0.9679 -> 0.9709 (seeds 1, 2: 0.9698,
+            0.9729), at 1e6 triangles 0.970 -> 0.972. Trading after the second solve too
+            left unrepaired pairs at 1e6 (q min 0.56, was 0.76), and trading in the
+            stages as well took 1e6 to 0.962. Later rounds flip only to raise q.
+    """
+
+    snap: bool = True
+    polish_rounds: int = 3
+    collapse_boundary: bool = True
+    polish_trade: tuple[float, float, float] = (0.5, 0.6, 3.0)
+
+    def __post_init__(self):
+        _set(self, snap=bool(self.snap), collapse_boundary=bool(self.collapse_boundary))
+        _set(self, polish_rounds=_integer(self.polish_rounds, "polish_rounds", low=0))
+        _set(self, polish_trade=_trade(self.polish_trade, "polish_trade"))
+
+
+@dataclasses.dataclass(frozen=True)
+class InitialMeshOptions:
+    """The initial size-adapted mesh (thesis 5-1).
+
+    Attributes:
+        padding: metres added on every side of the domain's bounding box; None: twice the
+            largest scl over it, so the domain stays inside the mesh while vertices move.
+        seed: the mesh is a deterministic function of the inputs and the seed.
+        iterations, delaunay_iterations: DistMesh steps on nearest-neighbour bars, then
+            on Delaunay edges.
+        on_curves: seed vertices along every curve at the local spacing, one on every
+            corner and junction; False is the thesis's start (MESH2D without the curves).
+        max_triangles, allow_large: refuse more than about ``max_triangles`` expected
+            triangles unless ``allow_large``.
+    """
+
+    padding: float | None = None
+    seed: int = 0
+    iterations: int = 50
+    delaunay_iterations: int = 15
+    on_curves: bool = True
+    max_triangles: float = 2e6
+    allow_large: bool = False
+
+    def __post_init__(self):
+        if self.padding is not None:
+            _set(self, padding=_number(self.padding, "padding"))
+        _set(self, seed=_integer(self.seed, "seed", low=0))
+        _set(self, iterations=_integer(self.iterations, "iterations", low=0))
+        _set(self, delaunay_iterations=_integer(self.delaunay_iterations, "delaunay_iterations", low=0))
+        _set(self, on_curves=bool(self.on_curves), allow_large=bool(self.allow_large))
+        _set(self, max_triangles=_number(self.max_triangles, "max_triangles", strict=True))
+
+
+_GROUPS = {"energy": EnergyOptions, "solve": SolveOptions, "stage2": Stage2Options, "polish": PolishOptions,
+           "initial": InitialMeshOptions}
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """All the pipeline's options, one immutable group per concern.
+
+    Attributes:
+        energy, solve, stage2, polish, initial: the groups (see each class).
+        keep_meshes: store points and triangles (metres) in each solve's record, for plots
+            and gradient comparisons along the run.
+    """
+
+    energy: EnergyOptions = EnergyOptions()
+    solve: SolveOptions = SolveOptions()
+    stage2: Stage2Options = Stage2Options()
+    polish: PolishOptions = PolishOptions()
+    initial: InitialMeshOptions = InitialMeshOptions()
+    keep_meshes: bool = False
+
+    def __post_init__(self):
+        for name, cls in _GROUPS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise MeshoptError(f"options.{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
+        _set(self, keep_meshes=bool(self.keep_meshes))
+
+    def replace(self, **changes: Any) -> Options:
+        """A copy with fields set by their flat names (``weights=``, ``max_steps=``, ``snap=``,
+        ``seed=``, ...), each routed to the group that holds it; an unknown name is refused."""
+        groups: dict[str, dict[str, Any]] = {}
+        top = {}
+        for key, value in changes.items():
+            if key == "keep_meshes" or key in _GROUPS:
+                top[key] = value
+                continue
+            owner = [g for g, cls in _GROUPS.items() if key in {f.name for f in dataclasses.fields(cls)}]
+            if not owner:
+                known = sorted({f.name for cls in _GROUPS.values() for f in dataclasses.fields(cls)} | {"keep_meshes"})
+                raise MeshoptError(f"unknown option {key!r}; the options are {', '.join(known)}")
+            groups.setdefault(owner[0], {})[key] = value
+        new = {g: dataclasses.replace(getattr(self, g), **kw) for g, kw in groups.items()}
+        return dataclasses.replace(self, **top, **new)
