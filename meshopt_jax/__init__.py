@@ -7,10 +7,11 @@ from . import _examples as examples
 from ._crossings import Polygons, curve_polygons, find_crossings, locate_points
 from ._curves import Curve
 from ._energies import shape_energy, size_energy, size_shape_energy
+from ._errors import MeshoptError
 from ._fit import fit_energy, normalised_weight, polygon_areas
 from ._flips import flip_edges
 from ._initial import initial_mesh, size_adapted_mesh
-from ._io import read_mesh, write_mesh
+from ._io import read_curves, read_mesh, write_curves, write_mesh
 from ._mesh import Mesh
 from ._optimize import DEFAULT_WEIGHTS, MeshResult, mesh_model, optimize
 from ._plotting import plot_comparison, plot_histograms, plot_history, plot_mesh, plot_model
@@ -30,6 +31,7 @@ __all__ = [
     "Curve",
     "Mesh",
     "MeshResult",
+    "MeshoptError",
     "Polygons",
     "SizeField",
     "VelocityModel",
@@ -54,11 +56,13 @@ __all__ = [
     "plot_model",
     "polygon_areas",
     "quality_report",
+    "read_curves",
     "read_mesh",
     "sample_scl",
     "shape_energy",
     "size_energy",
     "size_field",
     "size_shape_energy",
+    "write_curves",
     "write_mesh",
 ]

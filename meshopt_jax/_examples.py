@@ -14,6 +14,7 @@ import functools
 import numpy as np
 
 from ._curves import Curve
+from ._errors import MeshoptError
 from ._sizing import VelocityModel
 
 __all__ = ["Example", "names", "load"]
@@ -185,5 +186,5 @@ def names() -> list[str]:
 def load(name: str) -> Example:
     """The built-in example `name` (immutable, so cached)."""
     if name not in _BUILDERS:
-        raise ValueError(f"unknown example {name!r}; the built-in ones are {', '.join(names())}")
+        raise MeshoptError(f"unknown example {name!r}; the built-in ones are {', '.join(names())}")
     return _BUILDERS[name]()

@@ -1,4 +1,5 @@
-"""Mesh files: Gmsh .msh (2.2 and 4.1) with physical groups, VTU and XDMF with cell data (host).
+"""Mesh files: Gmsh .msh (2.2 and 4.1) with physical groups, VTU and XDMF with cell data;
+curves files (JSON). Host.
 
 meshio does the formats, except that Gmsh 4.1 is written here: meshio's 4.1 writer
 groups the nodes by entity and so renumbers them, and needs per-node entity tags.
@@ -18,34 +19,47 @@ What a file holds:
 A ``.msh`` 4.1 file holds the triangles grouped by layer (one element block per layer,
 stable within a layer), so they come back in that order; 2.2, VTU and XDMF keep the
 order. Points are written with z = 0 and read back as (x, z).
+
+A curves file (`read_curves`, `write_curves`) is a JSON list of objects, one per curve,
+in metres (x right, z depth down): ``{"name": str, "closed": bool, "points": [[x, z],
+...]}``; ``{"curves": [...]}`` is read too.
+
+Bad input (an unknown format, a file without triangles, a malformed curves file) raises
+`MeshoptError` with a message that names the file and the problem.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 from jaxtyping import Int
 
+from ._curves import Curve
+from ._errors import MeshoptError
 from ._mesh import Mesh
 
-__all__ = ["write_mesh", "read_mesh"]
+__all__ = ["write_mesh", "read_mesh", "mesh_format", "read_curves", "write_curves"]
 
 _FORMATS = {".msh": "gmsh22", ".vtu": "vtu", ".xdmf": "xdmf"}
 _ALIASES = {"gmsh22": "gmsh22", "gmsh2": "gmsh22", "2.2": "gmsh22", "gmsh": "gmsh41", "gmsh41": "gmsh41",
             "4.1": "gmsh41", "vtu": "vtu", "xdmf": "xdmf"}
 
 
-def _format(path: str, file_format: str | None) -> str:
+def mesh_format(path, file_format: str | None = None) -> str:
+    """The format `write_mesh` writes ``path`` in ("gmsh22", "gmsh41", "vtu" or "xdmf");
+    raises `MeshoptError` for an unknown one, so a caller can check before long work."""
+    path = os.fspath(path)
     if file_format is not None:
         if file_format not in _ALIASES:
-            raise ValueError(f"unknown file_format {file_format!r}; use one of {sorted(_ALIASES)}")
+            raise MeshoptError(f"unknown file_format {file_format!r}; use one of {sorted(_ALIASES)}")
         return _ALIASES[file_format]
     ext = os.path.splitext(path)[1].lower()
     if ext not in _FORMATS:
-        raise ValueError(f"{path}: unknown mesh file type {ext!r}; use .msh, .vtu or .xdmf, or give file_format")
+        raise MeshoptError(f"{path}: unknown mesh file type {ext!r}; use .msh, .vtu or .xdmf, or give file_format")
     return _FORMATS[ext]
 
 
@@ -56,23 +70,23 @@ def _check(mesh: Mesh, layer, curve_edges, cell_data):
     else:
         lay = np.asarray(layer)
         if lay.shape != (m,) or not np.issubdtype(lay.dtype, np.integer):
-            raise ValueError(f"layer must be {m} integers (one per triangle), got shape {lay.shape} dtype {lay.dtype}")
+            raise MeshoptError(f"layer must be {m} integers (one per triangle), got shape {lay.shape} dtype {lay.dtype}")
         if m and lay.min() < 0:
-            raise ValueError(f"layer values must be >= 0, got {int(lay.min())}")
+            raise MeshoptError(f"layer values must be >= 0, got {int(lay.min())}")
         lay = lay.astype(np.int64)
     edges: dict[str, np.ndarray] = {}
     for name, e in (curve_edges or {}).items():
         arr = np.asarray(e, dtype=np.int64).reshape(-1, 2)
         if arr.size and (arr.min() < 0 or arr.max() >= mesh.n_points):
-            raise ValueError(f"curve_edges[{name!r}] has a vertex index outside [0, {mesh.n_points - 1}]")
+            raise MeshoptError(f"curve_edges[{name!r}] has a vertex index outside [0, {mesh.n_points - 1}]")
         if not isinstance(name, str) or not name or any(ch in name for ch in '"\n'):
-            raise ValueError(f"curve names must be non-empty strings without quotes or newlines, got {name!r}")
+            raise MeshoptError(f"curve names must be non-empty strings without quotes or newlines, got {name!r}")
         edges[name] = arr
     extra = {}
     for name, v in (cell_data or {}).items():
         arr = np.asarray(v)
         if arr.shape[:1] != (m,):
-            raise ValueError(f"cell_data[{name!r}] must have one value per triangle ({m}), got shape {arr.shape}")
+            raise MeshoptError(f"cell_data[{name!r}] must have one value per triangle ({m}), got shape {arr.shape}")
         extra[name] = arr
     return lay, edges, extra
 
@@ -99,7 +113,7 @@ def write_mesh(
     import meshio
 
     path = os.fspath(path)
-    fmt = _format(path, file_format)
+    fmt = mesh_format(path, file_format)
     lay, edges, extra = _check(mesh, layer, curve_edges, cell_data)
     tri = np.asarray(mesh.triangles, dtype=np.int64)
     n_layers = int(lay.max()) + 1 if len(lay) else 1
@@ -215,11 +229,16 @@ def read_mesh(path) -> tuple[Mesh, np.ndarray | None, dict[str, np.ndarray]]:
     import meshio
 
     path = os.fspath(path)
-    m = meshio.read(path)
+    if not os.path.isfile(path):
+        raise MeshoptError(f"mesh file not found: {path}")
+    try:
+        m = meshio.read(path)
+    except meshio.ReadError as err:  # an unknown extension or a malformed file
+        raise MeshoptError(f"{path}: cannot read the mesh file: {err}") from None
     points = np.asarray(m.points)[:, :2]
     tri_blocks = [i for i, c in enumerate(m.cells) if c.type == "triangle"]
-    if not tri_blocks:
-        raise ValueError(f"{path}: the file has no triangle cells")
+    if not tri_blocks or not sum(len(m.cells[i].data) for i in tri_blocks):
+        raise MeshoptError(f"{path}: the file has no triangle cells")
     tri = np.concatenate([m.cells[i].data for i in tri_blocks])
     mesh = Mesh(points, tri, orient=True)
     line_blocks = [i for i, c in enumerate(m.cells) if c.type == "line"]
@@ -257,3 +276,60 @@ def read_mesh(path) -> tuple[Mesh, np.ndarray | None, dict[str, np.ndarray]]:
                     e = m.cells[i].data[ids == c].astype(np.int64)
                     curve_edges[name] = np.vstack([curve_edges[name], e]) if name in curve_edges else e
     return mesh, layer, curve_edges
+
+
+# ----------------------------------------------------------------------------- curves files
+
+
+def _curve_item(item, k: int, path) -> Curve:
+    """One curve object of a curves file, checked so that each message names the file."""
+    where = f"{path}: curve {k}"
+    if not isinstance(item, dict) or "points" not in item:
+        raise MeshoptError(f"{where} needs a 'points' list of [x, z] pairs")
+    name = item.get("name", f"curve_{k}")
+    if not isinstance(name, str) or not name:
+        raise MeshoptError(f"{where}: 'name' must be a non-empty string, got {name!r}")
+    closed = item.get("closed", False)
+    if not isinstance(closed, bool):
+        raise MeshoptError(f"{where} ({name}): 'closed' must be true or false, got {closed!r}")
+    try:
+        points = np.asarray(item["points"], dtype=float)  # (n, 2) metres
+    except (TypeError, ValueError):
+        raise MeshoptError(f"{where} ({name}): 'points' must be a list of [x, z] number pairs") from None
+    if points.ndim != 2 or points.shape[1] != 2:
+        raise MeshoptError(f"{where} ({name}): 'points' must be [x, z] pairs, got shape {points.shape}")
+    if not np.isfinite(points).all():
+        raise MeshoptError(f"{where} ({name}): 'points' has NaN or infinite coordinates")
+    try:
+        return Curve(points, closed=closed, name=name)
+    except ValueError as err:  # Curve's own checks (too few points, a closed curve crossing itself)
+        raise MeshoptError(f"{where} ({name}): {err}") from None
+
+
+def read_curves(path) -> list[Curve]:
+    """Curves from a JSON file (see the module notes); raises `MeshoptError` naming the
+    file and the problem. Host."""
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        raise MeshoptError(f"curves file not found: {path}") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as err:
+        raise MeshoptError(f"cannot read the curves file {path}: {err}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise MeshoptError(f"curves file {path} is not valid JSON: {err}") from None
+    if isinstance(data, dict) and "curves" in data:
+        data = data["curves"]
+    if not isinstance(data, list) or not data:
+        raise MeshoptError(f"curves file {path} must hold a non-empty list of curve objects")
+    return [_curve_item(item, k, path) for k, item in enumerate(data)]
+
+
+def write_curves(path, curves: Sequence[Curve]) -> None:
+    """Write curves in the format `read_curves` reads (unnamed curves as ``curve_<k>``). Host."""
+    items = [
+        {"name": c.name if c.name else f"curve_{k}", "closed": bool(c.closed), "points": np.asarray(c.points).tolist()}
+        for k, c in enumerate(curves)
+    ]
+    Path(path).write_text(json.dumps(items, indent=1))

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ._curves import Curve
+from ._errors import MeshoptError
 from ._mesh import Mesh
 from ._sizing import SizeField, VelocityModel
 
@@ -82,7 +83,7 @@ def plot_mesh(
     from ._quality import triangle_quality
 
     if color_by not in (None, "layer", "q", "di_over_scl"):
-        raise ValueError(f"color_by must be None, 'layer', 'q' or 'di_over_scl', got {color_by!r}")
+        raise MeshoptError(f"color_by must be None, 'layer', 'q' or 'di_over_scl', got {color_by!r}")
     if ax is None:
         (ax,) = _new_axes(1)
     x, z = mesh.points[:, 0], mesh.points[:, 1]
@@ -92,10 +93,10 @@ def plot_mesh(
     else:
         if color_by == "layer":
             if layer is None:
-                raise ValueError("color_by='layer' needs layer=... (one integer per triangle)")
+                raise MeshoptError("color_by='layer' needs layer=... (one integer per triangle)")
             values = np.asarray(layer)
             if values.shape != (mesh.n_triangles,):
-                raise ValueError(f"layer must have shape ({mesh.n_triangles},), got {values.shape}")
+                raise MeshoptError(f"layer must have shape ({mesh.n_triangles},), got {values.shape}")
             n = int(values.max()) + 1 if len(values) else 1
             kw = dict(cmap=_layer_colours(n), vmin=-0.5, vmax=n - 0.5)
             label = "layer"
@@ -105,7 +106,7 @@ def plot_mesh(
             label = "q = 2 di / do"
         else:
             if size is None:
-                raise ValueError("color_by='di_over_scl' needs size=SizeField(...)")
+                raise MeshoptError("color_by='di_over_scl' needs size=SizeField(...)")
             tq = triangle_quality(mesh)
             values = tq["di"] / size.sample(tq["centroids"])
             spread = max(float(np.max(np.abs(values - 1.0))), 1e-3)
@@ -207,7 +208,7 @@ def plot_history(history, ax=None):
         else:
             xs = np.asarray(ev, dtype=float).ravel()
             if len(xs) != n:
-                raise ValueError(f"history record {get('stage')!r}: {len(xs)} evaluations for {n} values")
+                raise MeshoptError(f"history record {get('stage')!r}: {len(xs)} evaluations for {n} values")
         for k, color in (("f1", "C0"), ("f2", "C1"), ("f3", "C2")):
             v = series[k]
             if v is None:
@@ -245,15 +246,15 @@ def plot_comparison(results_or_meshes, model: VelocityModel | None = None, curve
     the list of Axes. ``color_by="layer"`` takes each entry's ``.layer``."""
     items = list(dict(results_or_meshes).items())
     if not items:
-        raise ValueError("plot_comparison needs at least one mesh")
+        raise MeshoptError("plot_comparison needs at least one mesh")
     if axes is None:
         axes = _new_axes(len(items), figsize=(6.5 * len(items), 4))
     if len(axes) < len(items):
-        raise ValueError(f"{len(items)} meshes but {len(axes)} axes")
+        raise MeshoptError(f"{len(items)} meshes but {len(axes)} axes")
     for ax, (name, item) in zip(axes, items):
         mesh = item if isinstance(item, Mesh) else getattr(item, "mesh", None)
         if not isinstance(mesh, Mesh):
-            raise ValueError(f"entry {name!r} is neither a Mesh nor has a .mesh, got {type(item).__name__}")
+            raise MeshoptError(f"entry {name!r} is neither a Mesh nor has a .mesh, got {type(item).__name__}")
         plot_mesh(mesh, model, curves, color_by=color_by, layer=getattr(item, "layer", None), size=size, ax=ax)
         ax.set_title(f"{name}: {mesh.n_triangles} triangles", fontsize="small")
     lo = np.min([a.get_xlim()[0] for a in axes[: len(items)]]), np.max([a.get_xlim()[1] for a in axes[: len(items)]])

@@ -16,8 +16,9 @@ import numpy as np
 from jaxtyping import Float, Int
 from scipy.spatial import cKDTree
 
-from ._crossings import locate_points
+from ._locate import locate_points
 from ._curves import Curve
+from ._errors import MeshoptError
 from ._mesh import Mesh
 from ._sizing import SizeField, VelocityModel, size_field
 
@@ -147,7 +148,7 @@ def _subdivide(curve: Curve, spacing: float) -> np.ndarray:
     for self-crossings in quadratic time.
     """
     if not (np.isfinite(spacing) and spacing > 0):
-        raise ValueError(f"spacing must be a positive number of metres, got {spacing!r}")
+        raise MeshoptError(f"spacing must be a positive number of metres, got {spacing!r}")
     loop = np.vstack([curve.points, curve.points[:1]]) if curve.closed else curve.points
     a, b = loop[:-1], loop[1:]
     n = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / spacing).astype(np.int64))
@@ -257,14 +258,10 @@ def _fit_energy(mesh: Mesh, curves: Sequence[Curve]) -> float:
     """f3 of the mesh against the curves (eq. 5-15), in m^4, on the host."""
     if not curves:
         return 0.0
-    from ._crossings import curve_polygons
+    from ._polygons import curve_polygons
     from ._fit import fit_energy_host
 
     return fit_energy_host(mesh.points, curve_polygons(mesh, list(curves)))
-
-
-def _percentile(x: np.ndarray, p: float) -> float:
-    return float(np.percentile(x, p))
 
 
 def quality_report(
@@ -308,66 +305,81 @@ def quality_report(
     higher-order elements or another time scheme need a smaller dt, and vp should be the
     fastest wave speed the solver sees.
     """
+    size = _target_size(model, size, scaleref)
+    tq = triangle_quality(mesh)
+    ratio = tq["di"] / size.sample(tq["centroids"])  # (m,) di / scl
+    return QualityReport(
+        counts={"points": int(mesh.n_points), "triangles": int(mesh.n_triangles)},
+        **_shape_stats(tq["angles"], tq["q"], ratio),
+        f1=float(np.sqrt(np.mean((ratio - 1.0) ** 2))),
+        f2=float(np.sqrt(np.mean((1.0 - tq["q"]) ** 2))),
+        f3=_fit_energy(mesh, curves),
+        curves=_curve_fits(mesh, curves, size, spacing),
+        time_step=_time_step(mesh, tq, model),
+    )
+
+
+def _target_size(model: VelocityModel, size: SizeField | None, scaleref: float | None) -> SizeField:
+    """The scl field of the report: ``size``, or eq. 5-1 from ``scaleref``."""
     if size is None:
         if scaleref is None:
-            raise ValueError("give size=SizeField(...) or scaleref=... (metres, eq. 5-1)")
-        size = size_field(model, scaleref=scaleref)
-    elif scaleref is not None:
-        raise ValueError("give size or scaleref, not both")
+            raise MeshoptError("give size=SizeField(...) or scaleref=... (metres, eq. 5-1)")
+        return size_field(model, scaleref=scaleref)
+    if scaleref is not None:
+        raise MeshoptError("give size or scaleref, not both")
+    return size
 
-    tq = triangle_quality(mesh)
-    di, q, ang = tq["di"], tq["q"], tq["angles"]
-    scl = size.sample(tq["centroids"])
-    ratio = di / scl
-    f1 = float(np.sqrt(np.mean((ratio - 1.0) ** 2)))
-    f2 = float(np.sqrt(np.mean((1.0 - q) ** 2)))
 
-    vp = model.sample(tq["centroids"])
-    min_di_vp = float(np.min(di / vp))
+def _percentile(x: np.ndarray, p: float) -> float:
+    return float(np.percentile(x, p))
+
+
+def _shape_stats(ang: np.ndarray, q: np.ndarray, ratio: np.ndarray) -> dict:
+    """The report's ``angles``, ``q`` and ``di_over_scl`` entries from (m, 3) angles in
+    degrees, (m,) q and (m,) di / scl."""
+    return {
+        "angles": {"min": float(np.min(ang)), "p1": _percentile(ang, 1), "max": float(np.max(ang))},
+        "q": {
+            "min": float(np.min(q)),
+            "p1": _percentile(q, 1),
+            "mean": float(np.mean(q)),
+            "frac_below_0.5": float(np.mean(q < 0.5)),
+        },
+        "di_over_scl": {
+            "min": float(np.min(ratio)),
+            "p5": _percentile(ratio, 5),
+            "p50": _percentile(ratio, 50),
+            "p95": _percentile(ratio, 95),
+        },
+    }
+
+
+def _curve_fits(mesh: Mesh, curves: Sequence[Curve], size: SizeField, spacing: float | None) -> dict[str, dict]:
+    """`curve_distances` per curve, keyed by name (``curve<i>`` unnamed, ``name#i`` repeated)."""
+    fits: dict[str, dict] = {}
+    for i, cv in enumerate(curves):
+        name = cv.name if cv.name is not None else f"curve{i}"
+        if name in fits:
+            name = f"{name}#{i}"
+        fits[name] = curve_distances(mesh, cv, size, spacing)
+    return fits
+
+
+def _time_step(mesh: Mesh, tq: dict[str, np.ndarray], model: VelocityModel) -> dict[str, float]:
+    """The report's ``time_step`` entry (the bounds are derived in `quality_report`)."""
+    vp = model.sample(tq["centroids"])  # (m,)
+    min_di_vp = float(np.min(tq["di"] / vp))
     # exact lumped-mass element eigenvalue: mu_max of sum_k e_k e_k^T (2 x 2)
-    c = mesh.points[mesh.triangles]
+    c = mesh.points[mesh.triangles]  # (m, 3, 2)
     e = c[:, [1, 2, 0]] - c
     sxx = np.sum(e[:, :, 0] ** 2, axis=1)
     szz = np.sum(e[:, :, 1] ** 2, axis=1)
     sxz = np.sum(e[:, :, 0] * e[:, :, 1], axis=1)
     mu = 0.5 * (sxx + szz) + np.sqrt(0.25 * (sxx - szz) ** 2 + sxz**2)
     lam = 3.0 * vp**2 * mu / (4.0 * tq["area"] ** 2)
-    dt_element = float(2.0 / np.sqrt(np.max(lam)))
-
-    names: dict[str, dict] = {}
-    for i, cv in enumerate(curves):
-        name = cv.name if cv.name is not None else f"curve{i}"
-        if name in names:
-            name = f"{name}#{i}"
-        names[name] = curve_distances(mesh, cv, size, spacing)
-
-    return QualityReport(
-        counts={"points": int(mesh.n_points), "triangles": int(mesh.n_triangles)},
-        angles={
-            "min": float(np.min(ang)),
-            "p1": _percentile(ang, 1),
-            "max": float(np.max(ang)),
-        },
-        q={
-            "min": float(np.min(q)),
-            "p1": _percentile(q, 1),
-            "mean": float(np.mean(q)),
-            "frac_below_0.5": float(np.mean(q < 0.5)),
-        },
-        di_over_scl={
-            "min": float(np.min(ratio)),
-            "p5": _percentile(ratio, 5),
-            "p50": _percentile(ratio, 50),
-            "p95": _percentile(ratio, 95),
-        },
-        f1=f1,
-        f2=f2,
-        f3=_fit_energy(mesh, curves),
-        curves=names,
-        time_step={
-            "dt": TIME_STEP_CONSTANT * min_di_vp,
-            "C": TIME_STEP_CONSTANT,
-            "min_di_over_vp": min_di_vp,
-            "dt_element": dt_element,
-        },
-    )
+    return {
+        "dt": TIME_STEP_CONSTANT * min_di_vp,
+        "C": TIME_STEP_CONSTANT,
+        "min_di_over_vp": min_di_vp,
+        "dt_element": float(2.0 / np.sqrt(np.max(lam))),
+    }

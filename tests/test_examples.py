@@ -7,6 +7,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from meshopt_jax import examples  # noqa: E402
+from meshopt_jax._errors import MeshoptError  # noqa: E402
 from meshopt_jax._plotting import plot_model  # noqa: E402
 from meshopt_jax._sizing import expected_triangles, size_field  # noqa: E402
 
@@ -18,7 +19,7 @@ def box_polygon(box):
 
 def test_names_and_unknown():
     assert examples.names() == ["model1", "model2", "zigzag", "zigzag_smooth"]
-    with pytest.raises(ValueError, match=r"unknown example 'model3'; the built-in ones are model1, model2, zigzag"):
+    with pytest.raises(MeshoptError, match=r"unknown example 'model3'; the built-in ones are model1, model2, zigzag"):
         examples.load("model3")
 
 

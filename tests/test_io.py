@@ -2,7 +2,11 @@ import meshio
 import numpy as np
 import pytest
 
-from meshopt_jax._io import read_mesh, write_mesh
+import json
+
+from meshopt_jax._curves import Curve
+from meshopt_jax._errors import MeshoptError
+from meshopt_jax._io import mesh_format, read_curves, read_mesh, write_curves, write_mesh
 from meshopt_jax._mesh import Mesh
 
 
@@ -112,9 +116,77 @@ def test_xdmf_round_trip(tmp_path):
 
 def test_bad_input(tmp_path):
     mesh, layer, edges = two_layer_mesh()
-    with pytest.raises(ValueError, match="unknown mesh file type"):
+    with pytest.raises(MeshoptError, match="unknown mesh file type"):
         write_mesh(tmp_path / "m.stl", mesh)
-    with pytest.raises(ValueError, match="layer must be"):
+    with pytest.raises(MeshoptError, match="unknown file_format"):
+        write_mesh(tmp_path / "m.msh", mesh, file_format="stl")
+    with pytest.raises(MeshoptError, match="layer must be"):
         write_mesh(tmp_path / "m.msh", mesh, layer=layer[:-1])
-    with pytest.raises(ValueError, match="vertex index outside"):
+    with pytest.raises(MeshoptError, match="vertex index outside"):
         write_mesh(tmp_path / "m.msh", mesh, curve_edges={"x": [[0, 10**6]]})
+    assert not (tmp_path / "m.stl").exists()
+    assert mesh_format(tmp_path / "a.vtu") == "vtu" and mesh_format("a.msh", "4.1") == "gmsh41"
+
+
+def test_read_refuses_what_is_not_a_triangle_mesh(tmp_path):
+    lines = meshio.Mesh(np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0]]), [("line", np.array([[0, 1], [1, 2]]))])
+    meshio.write(tmp_path / "lines.msh", lines, file_format="gmsh22", binary=False)
+    with pytest.raises(MeshoptError, match=r"lines\.msh: the file has no triangle cells"):
+        read_mesh(tmp_path / "lines.msh")
+    with pytest.raises(MeshoptError, match=r"mesh file not found: .*none\.msh"):
+        read_mesh(tmp_path / "none.msh")
+    (tmp_path / "m.foo").write_text("1 2 3")
+    with pytest.raises(MeshoptError, match=r"m\.foo: cannot read the mesh file"):
+        read_mesh(tmp_path / "m.foo")
+
+
+# ----------------------------------------------------------------------------- curves files
+
+
+def test_curves_file_round_trip(tmp_path):
+    curves = [
+        Curve(np.array([[0.0, 100.0], [600.0, 160.0], [600.0, 400.0], [0.0, 400.0]]), closed=True, name="domain"),
+        Curve(np.array([[0.0, 260.0], [300.0, 280.5], [600.0, 260.0]]), name="horizon"),
+    ]
+    write_curves(tmp_path / "c.json", curves)
+    back = read_curves(tmp_path / "c.json")
+    assert [c.name for c in back] == [c.name for c in curves]
+    assert [c.closed for c in back] == [c.closed for c in curves]
+    for a, b in zip(back, curves):
+        np.testing.assert_array_equal(a.points, b.points)
+    # {"curves": [...]} is read too, and a missing name and closed get defaults
+    (tmp_path / "d.json").write_text(json.dumps({"curves": [{"points": [[0, 1], [2, 3]]}]}))
+    (only,) = read_curves(tmp_path / "d.json")
+    assert only.name == "curve_0" and not only.closed
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, r"curves file not found: .*c\.json"),
+        ("[{", r"curves file .*c\.json is not valid JSON"),
+        ("[]", r"c\.json must hold a non-empty list"),
+        ('{"a": 1}', r"c\.json must hold a non-empty list"),
+        ('[{"name": "x"}]', r"c\.json: curve 0 needs a 'points' list"),
+        ('[{"points": [[0, 1], [2, 3]]}, 7]', r"c\.json: curve 1 needs a 'points' list"),
+        ('[{"name": "top", "points": [[0, 1], [2, "a"]]}]', r"curve 0 \(top\): 'points' must be a list of \[x, z\]"),
+        ('[{"name": "top", "points": [0, 1, 2]}]', r"curve 0 \(top\): 'points' must be \[x, z\] pairs, got shape \(3,\)"),
+        ('[{"name": "top", "points": [[0, 1], [2, NaN]]}]', r"\(top\): 'points' has NaN"),
+        ('[{"name": "top", "closed": "yes", "points": [[0, 1], [2, 3]]}]', r"'closed' must be true or false"),
+        ('[{"name": 3, "points": [[0, 1], [2, 3]]}]', r"'name' must be a non-empty string"),
+    ],
+)
+def test_curves_file_errors_name_the_file_and_the_problem(tmp_path, content, message):
+    path = tmp_path / "c.json"
+    if content is not None:
+        path.write_text(content)
+    with pytest.raises(MeshoptError, match=message):
+        read_curves(path)
+
+
+def test_curves_file_passes_on_the_curve_checks(tmp_path):
+    # a closed curve crossing itself is refused by Curve; the message still names the file
+    bow = [[0, 0], [10, 10], [10, 0], [0, 10]]
+    (tmp_path / "c.json").write_text(json.dumps([{"name": "bow", "closed": True, "points": bow}]))
+    with pytest.raises(MeshoptError, match=r"c\.json: curve 0 \(bow\): "):
+        read_curves(tmp_path / "c.json")

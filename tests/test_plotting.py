@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from meshopt_jax._curves import Curve
+from meshopt_jax._errors import MeshoptError
 from meshopt_jax._mesh import Mesh
 from meshopt_jax._plotting import plot_comparison, plot_histograms, plot_history, plot_mesh
 from meshopt_jax._sizing import SizeField, VelocityModel
@@ -47,11 +48,11 @@ def test_plot_mesh(setup, tmp_path, color_by):
 
 def test_plot_mesh_needs_its_data(setup):
     mesh, model, _, _ = setup
-    with pytest.raises(ValueError, match="layer="):
+    with pytest.raises(MeshoptError, match="layer="):
         plot_mesh(mesh, color_by="layer")
-    with pytest.raises(ValueError, match="size="):
+    with pytest.raises(MeshoptError, match="size="):
         plot_mesh(mesh, color_by="di_over_scl")
-    with pytest.raises(ValueError, match="color_by"):
+    with pytest.raises(MeshoptError, match="color_by"):
         plot_mesh(mesh, color_by="area")
     plt.close("all")
 

@@ -7,6 +7,7 @@ import pytest
 
 from meshopt_jax import _energies as energies
 from meshopt_jax._curves import Curve
+from meshopt_jax._errors import MeshoptError
 from meshopt_jax._mesh import Mesh
 from meshopt_jax._quality import (
     TIME_STEP_CONSTANT,
@@ -74,8 +75,10 @@ def test_scaleref_gives_the_size_field():
     a = 100.0
     rep = quality_report(hexagon(a), constant_model(3000.0), scaleref=a / math.sqrt(3) / 2)
     assert rep["di_over_scl"]["p50"] == pytest.approx(1.0)
-    with pytest.raises(ValueError, match="size=SizeField"):
+    with pytest.raises(MeshoptError, match="size=SizeField"):
         quality_report(hexagon(a), constant_model())
+    with pytest.raises(MeshoptError, match="not both"):
+        quality_report(hexagon(a), constant_model(), size=SizeField(np.full((2, 2), 1.0), (1.0, 1.0)), scaleref=1.0)
 
 
 def test_needle():
