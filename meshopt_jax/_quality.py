@@ -16,7 +16,6 @@ import numpy as np
 from jaxtyping import Float, Int
 from scipy.spatial import cKDTree
 
-from ._locate import locate_points
 from ._curves import Curve
 from ._errors import MeshoptError
 from ._mesh import Mesh
@@ -137,7 +136,9 @@ def _inside_mesh(mesh: Mesh, points: np.ndarray) -> np.ndarray:
     The crossing search's point location: ten times faster than matplotlib's trifinder
     at 1e5 triangles, and it accepts any valid mesh.
     """
-    return locate_points(mesh, points)[0] >= 0
+    import meshopt_jax  # the public name: the crossing search's modules are being split (issue 17)
+
+    return meshopt_jax.locate_points(mesh, points)[0] >= 0
 
 
 def _subdivide(curve: Curve, spacing: float) -> np.ndarray:
@@ -258,10 +259,11 @@ def _fit_energy(mesh: Mesh, curves: Sequence[Curve]) -> float:
     """f3 of the mesh against the curves (eq. 5-15), in m^4, on the host."""
     if not curves:
         return 0.0
-    from ._polygons import curve_polygons
+    import meshopt_jax  # the public name, as in `_inside_mesh`
+
     from ._fit import fit_energy_host
 
-    return fit_energy_host(mesh.points, curve_polygons(mesh, list(curves)))
+    return fit_energy_host(mesh.points, meshopt_jax.curve_polygons(mesh, list(curves)))
 
 
 def quality_report(
