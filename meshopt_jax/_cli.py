@@ -1,7 +1,14 @@
 """The command line, ``meshopt-jax`` (host).
 
-Every failure the user can cause (a missing file, an unknown model, a NaN velocity, a
-curve outside the model) ends in one line on stderr and exit status 2, never a traceback.
+Exit status: 0 when the mesh is made and its status is "ok"; 1 when the mesh is written
+but the optimiser's status is not "ok" (the status goes to stderr: the file holds the
+best valid mesh, not a converged one); 2 for bad input: every failure the user can cause
+(a missing file, an unknown model, a NaN velocity, a curve outside the model, a flag out
+of range) raises `MeshoptError` or a file-system error and ends in one line on stderr,
+never a traceback. Any other exception is a bug and surfaces as one.
+
+The flags that tune the pipeline map onto `Options` in one place, `options_from_args`;
+their defaults are the options' defaults, held once in ``_options.py``.
 """
 
 from __future__ import annotations
@@ -9,14 +16,16 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+from ._errors import MeshoptError
+from ._options import Options
 
-__all__ = ["main", "read_curves", "write_curves"]
+__all__ = ["main", "build_parser", "options_from_args"]
 
 EPILOG = """\
 examples:
@@ -32,55 +41,64 @@ curves file (JSON): a list of objects, one per curve, in metres (x right, z = de
   [{"name": "domain", "closed": true,  "points": [[0, 500], [4000, 500], [4000, 2000], [0, 2000]]},
    {"name": "horizon", "closed": false, "points": [[0, 900], [2000, 950], [4000, 900]]}]
 The first closed curve bounds the domain; open ones are interfaces or faults.
+
+exit status: 0 done; 1 mesh written but the optimiser's status is not ok (on stderr);
+2 bad input (one line on stderr).
 """
 
-
-class UserError(Exception):
-    """A problem with the user's input, reported as one line."""
-
-
-def read_curves(path) -> list:
-    """Curves from a JSON file: a list of {"points": [[x, z], ...], "closed": bool, "name": str}."""
-    from ._curves import Curve
-
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise UserError(f"curves file not found: {path}") from None
-    except json.JSONDecodeError as err:
-        raise UserError(f"curves file {path} is not valid JSON: {err}") from None
-    if isinstance(data, dict) and "curves" in data:
-        data = data["curves"]
-    if not isinstance(data, list) or not data:
-        raise UserError(f"curves file {path} must hold a non-empty list of curve objects")
-    curves = []
-    for k, item in enumerate(data):
-        if not isinstance(item, dict) or "points" not in item:
-            raise UserError(f"curve {k} in {path} needs a 'points' list of [x, z] pairs")
-        curves.append(
-            Curve(np.asarray(item["points"], dtype=float), closed=bool(item.get("closed", False)), name=item.get("name", f"curve_{k}"))
-        )
-    return curves
+# flag -> (argparse dest, the option's flat name for Options.replace, value from args).
+# Only flags the user gave are passed, so the defaults are Options()'s.
+_OPTION_FLAGS = {
+    "--weights": ("weights", "weights", tuple),
+    "--solver": ("solver", "solver", str),
+    "--gradient": ("gradient", "gradient", str),
+    "--no-snap": ("no_snap", "snap", lambda given: not given),
+    "--seed": ("seed", "seed", int),
+    "--max-steps": ("max_steps", "max_steps", int),
+    "--max-rounds": ("max_rounds", "max_rounds", int),
+    "--allow-large": ("allow_large", "allow_large", bool),
+}
 
 
-def write_curves(path, curves) -> None:
-    """Write curves in the format :func:`read_curves` reads."""
-    items = [{"name": c.name, "closed": bool(c.closed), "points": np.asarray(c.points).tolist()} for c in curves]
-    Path(path).write_text(json.dumps(items, indent=1))
+def options_from_args(args: argparse.Namespace) -> Options:
+    """The pipeline's `Options` from the ``run`` flags: the one place flags meet options.
+
+    A value the options refuse raises `MeshoptError` naming the flag, not the option.
+    """
+    options = Options()
+    for flag, (dest, name, convert) in _OPTION_FLAGS.items():
+        given = getattr(args, dest, None)
+        if given is None or given is False:
+            continue  # not given: the option's default
+        try:
+            options = options.replace(**{name: convert(given)})
+        except MeshoptError as err:
+            msg = str(err)
+            raise MeshoptError(flag + msg[len(name) :] if msg.startswith(name) else f"{flag}: {msg}") from None
+    return options
+
+
+def _positive(value: float | None, flag: str, unit: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise MeshoptError(f"{flag} must be a finite number > 0 ({unit}), got {value:g}")
 
 
 def _load_problem(args):
     """(model, curves, scaleref-or-None, size-or-None, name) from the arguments."""
     from . import _examples as examples, _sizing as sizing
+    from ._io import read_curves
 
+    _positive(args.water_velocity, "--water-velocity", "m/s")
+    for v in args.spacing or ():
+        _positive(v, "--spacing", "metres")
     if args.velocity:
         if args.model:
-            raise UserError("give either a built-in MODEL or --velocity, not both")
+            raise MeshoptError("give either a built-in MODEL or --velocity, not both")
         if not args.curves:
-            raise UserError("--velocity needs --curves FILE (the domain curve at least)")
+            raise MeshoptError("--velocity needs --curves FILE (the domain curve at least)")
         path = Path(args.velocity)
         if not path.exists():
-            raise UserError(f"velocity file not found: {path}")
+            raise MeshoptError(f"velocity file not found: {path}")
         model = sizing.VelocityModel.from_file(
             path, spacing=tuple(args.spacing) if args.spacing else None, water_velocity=args.water_velocity
         )
@@ -95,13 +113,15 @@ def _load_problem(args):
         scaleref = args.scaleref
     if args.frequency is not None or args.per_wavelength is not None:
         if args.frequency is None or args.per_wavelength is None:
-            raise UserError("--frequency and --per-wavelength go together")
+            raise MeshoptError("--frequency and --per-wavelength go together")
+        _positive(args.frequency, "--frequency", "Hz")
+        _positive(args.per_wavelength, "--per-wavelength", "elements")
         size = sizing.size_field(model, frequency=args.frequency, per_wavelength=args.per_wavelength)
         return model, curves, None, size, name
     if scaleref is None:
-        raise UserError("give --scaleref S or --frequency F --per-wavelength N for a velocity file")
+        raise MeshoptError("give --scaleref S or --frequency F --per-wavelength N for a velocity file")
     if not scaleref > 0:
-        raise UserError(f"--scaleref must be > 0 metres, got {scaleref}")
+        raise MeshoptError(f"--scaleref must be > 0 metres, got {scaleref}")
     return model, curves, scaleref, None, name
 
 
@@ -128,62 +148,59 @@ def _progress_logger() -> logging.Logger:
     return logger
 
 
+def _write_report(report, path: str | None, log: logging.Logger | None = None) -> None:
+    if path:
+        Path(path).write_text(json.dumps(dict(report), indent=1, default=float))
+        if log:
+            log.info("wrote %s", path)
+
+
 def _cmd_run(args) -> int:
-    if args.max_steps is not None and args.max_steps < 1:
-        raise UserError(f"--max-steps must be >= 1, got {args.max_steps}")
-    from . import _io as io, _quality as quality
-    from ._optimize import mesh_model
+    import meshopt_jax
+
+    from ._io import mesh_format, write_mesh
+    from ._quality import quality_report
     from ._sizing import size_field
 
+    options = options_from_args(args)  # every flag checked before the model is loaded
+    mesh_format(args.output)  # an unknown output type is refused before the run, not after
     model, curves, scaleref, size, name = _load_problem(args)
     if size is None:
         size = size_field(model, scaleref=scaleref)
     log = _progress_logger()
-    log.info("meshing %s: %d curves, solver %s, gradient %s", name, len(curves), args.solver, args.gradient)
+    log.info("meshing %s: %d curves, solver %s, gradient %s", name, len(curves), options.solve.solver, options.energy.gradient)
     t0 = time.perf_counter()
-    result = mesh_model(
-        model,
-        curves,
-        size=size,
-        weights=tuple(args.weights),
-        solver=args.solver,
-        gradient=args.gradient,
-        snap=not args.no_snap,
-        seed=args.seed,
-        max_steps=args.max_steps,
-        allow_large=args.allow_large,
-        progress=log,
-    )
+    # Looked up on the package so the public mesh_model runs, wherever it lives.
+    result = meshopt_jax.mesh_model(model, curves, size=size, options=options, progress=log)
     log.info("finished in %.1f s: %d triangles, status %s", time.perf_counter() - t0, result.mesh.n_triangles, result.status)
     out = Path(args.output)
-    io.write_mesh(out, result.mesh, layer=result.layer, curve_edges=result.curve_edges)
+    write_mesh(out, result.mesh, layer=result.layer, curve_edges=result.curve_edges)
     log.info("wrote %s", out)
-    report = quality.quality_report(result.mesh, model, curves, size=size)
+    report = quality_report(result.mesh, model, curves, size=size)
     print(report)
-    if args.report:
-        Path(args.report).write_text(json.dumps(dict(report), indent=1, default=float))
-        log.info("wrote %s", args.report)
+    _write_report(report, args.report, log)
     if args.plot:
-        from . import _plotting as plotting
+        from ._plotting import plot_mesh
 
-        fig = plotting.plot_mesh(result.mesh, model, curves, color_by="layer", layer=result.layer).figure
+        fig = plot_mesh(result.mesh, model, curves, color_by="layer", layer=result.layer).figure
         fig.savefig(args.plot, dpi=150, bbox_inches="tight")
         log.info("wrote %s", args.plot)
+    if result.status != "ok":
+        print(f"meshopt-jax: status {result.status}: {out} holds the best valid mesh, not a converged one",
+              file=sys.stderr)
+        return 1
     return 0
 
 
 def _cmd_quality(args) -> int:
-    from . import _io as io, _quality as quality
+    from ._io import read_mesh
+    from ._quality import quality_report
 
-    path = Path(args.mesh)
-    if not path.exists():
-        raise UserError(f"mesh file not found: {path}")
     model, curves, scaleref, size, _ = _load_problem(args)
-    mesh, _, _ = io.read_mesh(path)
-    report = quality.quality_report(mesh, model, curves, size=size, scaleref=scaleref)
+    mesh, _, _ = read_mesh(args.mesh)
+    report = quality_report(mesh, model, curves, size=size, scaleref=scaleref)
     print(report)
-    if args.report:
-        Path(args.report).write_text(json.dumps(dict(report), indent=1, default=float))
+    _write_report(report, args.report)
     return 0
 
 
@@ -197,7 +214,7 @@ def _cmd_examples(args) -> int:
 
 
 def _cmd_figures(args) -> int:
-    from ._figures import thesis_figures
+    from ._cli_figures import thesis_figures
 
     log = _progress_logger()
     for path in thesis_figures(args.outdir, progress=lambda msg: log.info("figures: %s", msg)):
@@ -215,6 +232,24 @@ def _add_problem_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--per-wavelength", type=float, help="elements per wavelength for the wavelength rule")
 
 
+def _add_option_args(run: argparse.ArgumentParser) -> None:
+    """The flags of `options_from_args`; defaults None (not given), shown from Options()."""
+    d = Options()
+    run.add_argument("--weights", type=float, nargs=3, metavar=("W1", "W2", "W3"),
+                     help=f"w1 (size), w2 (shape), w3 (fit) of eq. 5-18a (default {' '.join(map(str, d.energy.weights))})")
+    run.add_argument("--solver", choices=("lbfgs", "bfgs"), help=f"inner minimiser (default {d.solve.solver})")
+    run.add_argument("--gradient", choices=("exact", "thesis"),
+                     help=f"gradient of f3: exact, or the thesis's partial one (default {d.energy.gradient})")
+    run.add_argument("--no-snap", action="store_true", help="keep the thesis's result (no vertices moved onto curves)")
+    run.add_argument("--seed", type=int, help=f"seed of the initial mesh (default {d.initial.seed})")
+    run.add_argument("--max-steps", type=int, metavar="N",
+                     help="step limit of each inner solve (default 200, or 400 with --no-snap); more is slower, rarely better")
+    run.add_argument("--max-rounds", type=int, metavar="N",
+                     help=f"at most N stage-2 rounds (crossings, solve, flips) (default {d.stage2.max_rounds})")
+    run.add_argument("--allow-large", action="store_true",
+                     help=f"allow more than {d.initial.max_triangles:.0e} expected triangles")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="meshopt-jax",
@@ -227,19 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="mesh a model", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("model", nargs="?", help="built-in model (default model2); see 'meshopt-jax examples'")
     _add_problem_args(run)
-    run.add_argument("--weights", type=float, nargs=3, default=(1.0, 15.0, 1.0), metavar=("W1", "W2", "W3"))
-    run.add_argument("--solver", choices=("lbfgs", "bfgs"), default="lbfgs")
-    run.add_argument("--gradient", choices=("exact", "thesis"), default="exact")
-    run.add_argument("--no-snap", action="store_true", help="keep the thesis's result (no vertices moved onto curves)")
-    run.add_argument("--seed", type=int, default=0)
-    run.add_argument(
-        "--max-steps",
-        type=int,
-        default=None,
-        metavar="N",
-        help="step limit of each inner solve (default 200, or 400 with --no-snap); more is slower, rarely better",
-    )
-    run.add_argument("--allow-large", action="store_true", help="allow more than 2 million triangles")
+    _add_option_args(run)
     run.add_argument("-o", "--output", default="mesh.msh", help="mesh file (.msh Gmsh 2.2, .vtu, .xdmf)")
     run.add_argument("--plot", metavar="PNG", help="picture of the mesh over the velocity model")
     run.add_argument("--report", metavar="JSON", help="quality report as JSON")
@@ -258,8 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+def _configure_jax() -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -269,9 +291,15 @@ def main(argv=None) -> int:
     if cache:
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status (see the module notes)."""
+    args = build_parser().parse_args(argv)
+    _configure_jax()
     try:
         return args.func(args)
-    except (UserError, ValueError, FileNotFoundError, OSError) as err:
+    except (MeshoptError, OSError) as err:  # bad input or the user's files; anything else is a bug
         print(f"meshopt-jax: error: {err}", file=sys.stderr)
         return 2
 
