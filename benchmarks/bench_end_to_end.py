@@ -55,19 +55,19 @@ def worker_meshopt(scaleref: float) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from meshopt_jax import examples, mesh_model
+    from meshopt_jax import Options, examples, mesh_model
     from meshopt_jax._sizing import size_field
 
     ex = examples.load("model2")
     field = size_field(ex.model, scaleref=scaleref)
     rss0 = maxrss_mb()
     t0 = time.perf_counter()
-    res = mesh_model(ex.model, ex.curves, size=field, allow_large=True)
+    res = mesh_model(ex.model, ex.curves, size=field, options=Options().replace(allow_large=True))
     wall = time.perf_counter() - t0
-    solve_s = sum(h["wall_s"] for h in res.history)
+    solve_s = sum(h.wall_s for h in res.records)
     out = {"tool": "meshopt_jax", "wall": wall, "solves_s": solve_s, "rss_before_mb": rss0, "maxrss_mb": maxrss_mb(),
-           "import_s": t0 - t_import, "status": res.status, "evaluations": sum(h["evaluations"] for h in res.history),
-           "compilations": res.history[-1]["compilations"]}
+           "import_s": t0 - t_import, "status": res.status, "evaluations": sum(h.evaluations for h in res.records),
+           "compilations": res.records[-1].compilations}
     out.update(_quality(res.mesh, ex, field))
     return out
 
@@ -195,7 +195,7 @@ def run(sizes) -> tuple[str, list[dict]]:
     body = (
         f"`python -m benchmarks.bench_end_to_end --sizes {' '.join(f'{s:.0e}' for s in sizes)}`; {machine()}.\n\n"
         "Built-in model2 (three interfaces), scaleref chosen so that `expected_triangles` over the domain hits the "
-        "target; one fresh process per mesh. meshopt_jax: `mesh_model(model, curves, size=field, allow_large=True)` "
+        "target; one fresh process per mesh. meshopt_jax: `mesh_model(model, curves, size=field, options=Options().replace(allow_large=True))` "
         "with the defaults (initial mesh, stage 1, stage 2 rounds, snapping, trimming), wall time including JAX "
         "compilation. Gmsh: the domain polygon as an OCC surface fragmented by the interface polylines (embedded, "
         "conforming), mesh size sqrt(3) scl from a PostView background field on the size grid (sizes from points, "

@@ -17,10 +17,9 @@ from benchmarks._common import machine, maxrss_mb, run_worker, write_section
 MODULE = "benchmarks.bench_mesh_model"
 
 
-def _solves(history):
-    return [
-        {k: h[k] for k in ("stage", "round", "steps", "evaluations", "result", "wall_s", "compilations")} for h in history
-    ]
+def _solves(records):
+    keys = ("stage", "round", "steps", "evaluations", "result", "wall_s", "compilations")
+    return [{k: str(getattr(h, k)) if k == "result" else getattr(h, k) for k in keys} for h in records]
 
 
 def worker(model: str, gradient: str, repeats: int, scaleref: float | None) -> dict:
@@ -29,7 +28,7 @@ def worker(model: str, gradient: str, repeats: int, scaleref: float | None) -> d
     jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    from meshopt_jax import examples, mesh_model, quality_report
+    from meshopt_jax import Options, examples, mesh_model, quality_report
     from meshopt_jax._sizing import size_field
 
     ex = examples.load(model)
@@ -38,18 +37,18 @@ def worker(model: str, gradient: str, repeats: int, scaleref: float | None) -> d
     runs = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        res = mesh_model(ex.model, ex.curves, size=field, gradient=gradient)
+        res = mesh_model(ex.model, ex.curves, size=field, options=Options().replace(gradient=gradient))
         wall = time.perf_counter() - t0
-        runs.append({"wall": wall, "solves": _solves(res.history), "status": res.status})
+        runs.append({"wall": wall, "solves": _solves(res.records), "status": res.status})
     rep = quality_report(res.mesh, ex.model, ex.curves, size=field)
-    last = res.history
-    f_last = {k: float(np.asarray(h[k])[np.isfinite(h["total"])][-1]) if len(h[k]) else float("nan")
+    last = res.records
+    f_last = {k: float(getattr(h, k)[np.isfinite(h.total)][-1]) if h.evaluations else float("nan")
               for h in last[-1:] for k in ("f1", "f2", "f3")}
-    s2 = [h for h in last if h["stage"] == "stage2"]
-    f3_stage2 = float(np.asarray(s2[-1]["f3"])[np.isfinite(s2[-1]["total"])][-1]) if s2 else float("nan")
+    s2 = [h for h in last if h.stage == "stage2"]
+    f3_stage2 = float(s2[-1].f3[np.isfinite(s2[-1].total)][-1]) if s2 else float("nan")
     return {
         "model": model, "gradient": gradient, "scaleref": s, "triangles": res.mesh.n_triangles, "runs": runs,
-        "steps": sum(h["steps"] for h in last), "evaluations": sum(h["evaluations"] for h in last),
+        "steps": sum(h.steps for h in last), "evaluations": sum(h.evaluations for h in last),
         "f1": rep["f1"], "f2": rep["f2"], "f3": rep["f3"], "f3_stage2": f3_stage2, "last": f_last,
         "qmin": rep["q"]["min"], "qmean": rep["q"]["mean"], "di_min": rep["di_over_scl"]["min"],
         "curve_max": max((c["max"] for c in rep["curves"].values()), default=float("nan")),
@@ -75,7 +74,7 @@ def compile_section(r: dict) -> str:
     return (
         f"`python -m benchmarks.bench_mesh_model`; {machine()}.\n\n"
         f"`mesh_model` on built-in {r['model']} (scaleref {r['scaleref']:g} m, {r['triangles']} triangles after trimming), "
-        "run twice in one fresh process. 'compilations' is `history[i][\"compilations\"]` (energy traces since the "
+        "run twice in one fresh process. 'compilations' is `records[i].compilations` (energy traces since the "
         "run started: each is one compilation of a solve). The second run reuses the compiled solves "
         "(same shapes); where the shapes differ (edge flips and boundary collapses do not change them; "
         "a different polygon bucket does) it compiles again.\n\n" + "\n".join(rows) + "\n\n"
@@ -103,7 +102,7 @@ def gradient_section(results: list[dict]) -> str:
         )
     return (
         f"`python -m benchmarks.bench_mesh_model`; {machine()}.\n\n"
-        "`mesh_model(model, curves, scaleref=example.scaleref, gradient=...)` with the default weights (1, 15, 1), "
+        "`mesh_model(model, curves, scaleref=example.scaleref, options=Options().replace(gradient=...))` with the default weights (1, 15, 1), "
         "solver and snapping, one fresh process per row (wall time includes compilation). Steps and evaluations "
         "summed over all inner solves. f1, f2 of the final (snapped, trimmed) mesh against the size field; f3 "
         "(solver units) at the end of the last stage-2 solve; curve distances from `quality_report(...)[\"curves\"]` "

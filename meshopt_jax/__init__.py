@@ -4,7 +4,9 @@ float64 is not switched on here; call ``jax.config.update("jax_enable_x64", True
 """
 
 from . import _examples as examples
-from ._crossings import Polygons, curve_polygons, find_crossings, locate_points
+from ._locate import locate_points
+from ._polygons import Polygons, curve_polygons
+from ._walk import find_crossings
 from ._curves import Curve
 from ._energies import shape_energy, size_energy, size_shape_energy
 from ._errors import MeshoptError
@@ -13,7 +15,19 @@ from ._flips import flip_edges
 from ._initial import initial_mesh, size_adapted_mesh
 from ._io import read_curves, read_mesh, write_curves, write_mesh
 from ._mesh import Mesh
-from ._optimize import DEFAULT_WEIGHTS, MeshResult, mesh_model, optimize
+from ._caches import clear_caches
+from ._options import (
+    DEFAULT_WEIGHTS,
+    EnergyOptions,
+    InitialMeshOptions,
+    Options,
+    PolishOptions,
+    SolveOptions,
+    Stage2Options,
+)
+from ._pipeline import mesh_model, optimize
+from ._records import RESULTS, SolveRecord
+from ._result import MeshResult
 from ._plotting import plot_comparison, plot_histograms, plot_history, plot_mesh, plot_model
 from ._quality import curve_distances, quality_report
 from ._sizing import (
@@ -28,6 +42,15 @@ from ._sizing import (
 
 __all__ = [
     "DEFAULT_WEIGHTS",
+    "RESULTS",
+    "EnergyOptions",
+    "InitialMeshOptions",
+    "Options",
+    "PolishOptions",
+    "SolveOptions",
+    "SolveRecord",
+    "Stage2Options",
+    "clear_caches",
     "Curve",
     "Mesh",
     "MeshResult",

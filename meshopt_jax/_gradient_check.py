@@ -29,7 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _energies as energies, _fit as fit, _geometry as geometry, _sizing as sizing
-from ._crossings import NODE_CROSSING, curve_polygons
+from ._polygons import curve_polygons
+from ._walker import NODE_CROSSING
 from ._mesh import Mesh
 
 __all__ = ["gradient_error", "gradient_errors_along", "f3_gradients"]
@@ -73,7 +74,7 @@ def _length_scale(points, triangles, size) -> float:
     """The length the coordinates are divided by: the optimiser's (a power of two near the
     median scl at the vertices), or the RMS edge length without a size field."""
     if size is not None:
-        from ._optimize import solver_scale
+        from ._problem import solver_scale
 
         return solver_scale(size, points)
     c = points[triangles]
@@ -168,22 +169,22 @@ def gradient_error(
     }
 
 
-def gradient_errors_along(history: Sequence[dict], curves: Sequence, size: sizing.SizeField | None = None,
+def gradient_errors_along(records: Sequence, curves: Sequence, size: sizing.SizeField | None = None,
                           weights: Sequence[float] = (1.0, 15.0, 1.0), *, of: str = "f3",
                           stages: Sequence[str] = ("stage1", "stage2")) -> list[dict]:
-    """`gradient_error` at every mesh stored in a ``keep_meshes=True`` history (host).
+    """`gradient_error` at every mesh stored in ``keep_meshes=True`` records (host).
 
-    One dict per record of the chosen stages, with the record's ``stage``, ``round`` and
-    cumulative function ``evaluations`` added (counted over all records, as ``plot_history``
-    lays them out). Records without stored meshes are skipped.
+    One dict per ``SolveRecord`` of the chosen stages, with the record's ``stage``,
+    ``round`` and cumulative function ``evaluations`` added (counted over all records, as
+    ``plot_history`` lays them out). Records without stored meshes are skipped.
     """
     out = []
     evals = 0
-    for rec in history:
-        evals += int(rec.get("evaluations", 0) or 0)
-        if rec.get("stage") not in stages or "points" not in rec:
+    for rec in records:
+        evals += rec.evaluations
+        if rec.stage not in stages or rec.points is None:
             continue
-        err = gradient_error((rec["points"], rec["triangles"]), curves, size, weights, of=of)
-        err.update(stage=rec["stage"], round=rec.get("round"), evaluations=evals)
+        err = gradient_error((rec.points, rec.triangles), curves, size, weights, of=of)
+        err.update(stage=rec.stage, round=rec.round, evaluations=evals)
         out.append(err)
     return out

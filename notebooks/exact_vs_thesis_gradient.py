@@ -92,17 +92,17 @@ def run_case(key, name, scaleref, gradient, weights=(1.0, 15.0, 1.0), solver="lb
     t0 = time.perf_counter()
     # on_curves=False: the thesis's start (no vertices placed on the curves), so that
     # stage 2's f3 does all the fitting and the two gradients can show what they do.
-    res = mj.mesh_model(ex.model, ex.curves, scaleref=scaleref, weights=weights, solver=solver,
-                        gradient=gradient, snap=snap, keep_meshes=True, padding=ex.padding,
-                        on_curves=False)
+    options = mj.Options().replace(weights=weights, solver=solver, gradient=gradient, snap=snap,
+                                   keep_meshes=True, padding=ex.padding, on_curves=False)
+    res = mj.mesh_model(ex.model, ex.curves, scaleref=scaleref, options=options)
     wall = time.perf_counter() - t0
     rep = mj.quality_report(res.mesh, ex.model, ex.curves, size=size)
     qv = triangle_quality(res.mesh)["q"]
     t1 = time.perf_counter()
-    err_f3 = gradient_errors_along(res.history, ex.curves)
-    err_tot = gradient_errors_along(res.history, ex.curves, size, weights, of="total")
+    err_f3 = gradient_errors_along(res.records, ex.curves)
+    err_tot = gradient_errors_along(res.records, ex.curves, size, weights, of="total")
     t_err = time.perf_counter() - t1
-    stage2 = [h for h in res.history if h["stage"] == "stage2"]
+    stage2 = [h for h in res.records if h.stage == "stage2"]
     curves = rep["curves"]
     RESULTS[key] = dict(
         key=key, name=name, scaleref=scaleref, gradient=gradient, weights=tuple(weights), solver=solver,
@@ -112,9 +112,9 @@ def run_case(key, name, scaleref, gradient, weights=(1.0, 15.0, 1.0), solver="lb
         fit_max=max(c["max"] for c in curves.values()),
         fit_mean=float(np.mean([c["mean"] for c in curves.values()])),
         fit_within=float(np.mean([c["frac_within_0.05"] for c in curves.values()])),
-        evaluations=int(sum(h["evaluations"] for h in res.history)),
-        stage2_evaluations=int(sum(h["evaluations"] for h in stage2)),
-        stage2_rounds=len(stage2), stage2_s=float(sum(h["wall_s"] for h in stage2)),
+        evaluations=int(sum(h.evaluations for h in res.records)),
+        stage2_evaluations=int(sum(h.evaluations for h in stage2)),
+        stage2_rounds=len(stage2), stage2_s=float(sum(h.wall_s for h in stage2)),
         wall_s=wall, status=res.status, err_f3=err_f3, err_total=err_tot, err_s=t_err,
     )
     r = RESULTS[key]
@@ -171,8 +171,8 @@ print(f"{len(RESULTS)} runs in {time.perf_counter() - T_START:.0f} s")
 # %%
 def series(res, key):
     xs, ys, bounds, n = [], [], [], 0
-    for h in res.history:
-        v = np.asarray(h[key], float)
+    for h in res.records:
+        v = np.asarray(getattr(h, key), float)
         xs.append(n + np.arange(1, len(v) + 1))
         ys.append(v)
         n += len(v)
@@ -198,7 +198,7 @@ def plot_energy(label):
             ax.set_yscale("log")
             ax.set_xlabel("function evaluations")
             ax.set_ylabel(f)
-        mj.plot_history(r["result"].history, ax=axes[2]) if k == ke else None
+        mj.plot_history(r["result"].records, ax=axes[2]) if k == ke else None
     axes[0].legend()
     axes[2].set_title("exact run: f1, f2, f3 by stage", fontsize="small")
     fig.suptitle(label)
@@ -353,8 +353,8 @@ plt.show()
 # ### With snapping (not in the thesis)
 #
 # `snap=True` moves the vertices along each curve onto it and re-solves f1 + f2 with
-# them sliding along the curves: the output conforms to the curves whichever gradient
-# stage 2 used.
+# them sliding along the curves; the table gives the fit before and after, for each
+# gradient stage 2 used.
 
 # %%
 if RUN_SNAP:
@@ -458,8 +458,15 @@ for label, (blabel, llabel) in BFGS_CASES.items():
     text += f"""
 **Solvers ({label}, scaleref {RESULTS[b[0]]['scaleref']:g} m; exact / thesis).** {parts}.
 """
+solves = [h for r in RESULTS.values() for h in r["result"].records]
+at_budget = sum(h.result != "successful" for h in solves)
+if RUN_SNAP:
+    text += "\n**Snapping.** Largest distance from the curves after snapping: " + ", ".join(
+        f"{r['fit_max']:.3f} scl ({r['gradient']})" for r in snap_pair) + ".\n"
 text += f"""
-Runs not converged (status other than ok): {names([k for k, r in RESULTS.items() if r['status'] != 'ok'])}.
+Runs whose status is not ok: {names([k for k, r in RESULTS.items() if r['status'] != 'ok'])}.
+Inner solves that stopped on optimistix's tolerances: {len(solves) - at_budget} of {len(solves)};
+the other {at_budget} ran to their step budget (results: {', '.join(sorted({h.result.value for h in solves}))}).
 Total time of this notebook: {time.perf_counter() - T_START:.0f} s for {len(RESULTS)} runs.
 """
 display(Markdown(text))

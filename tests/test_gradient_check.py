@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from meshopt_jax._crossings import curve_polygons
+from meshopt_jax._polygons import curve_polygons
 from meshopt_jax._gradient_check import gradient_error, gradient_errors_along
 from meshopt_jax._mesh import Mesh
 from meshopt_jax._sizing import VelocityModel, size_field
@@ -130,11 +130,15 @@ def test_total_dilutes_the_difference(random_mesh):
 def test_along_a_history(random_mesh):
     mesh = random_mesh(150, 0)
     curves = _random_curves(0)
-    hist = [
-        {"stage": "stage1", "round": 0, "evaluations": 5, "points": mesh.points, "triangles": mesh.triangles},
-        {"stage": "stage2", "round": 0, "evaluations": 7},  # no mesh stored: skipped
-        {"stage": "snap", "round": 0, "evaluations": 3, "points": mesh.points, "triangles": mesh.triangles},
-    ]
+    from meshopt_jax._records import SolveRecord
+
+    def record(stage, evaluations, stored):
+        return SolveRecord(stage=stage, round=0, values=np.ones((evaluations, 4)), steps=1, runs=1, result="successful",
+                           wall_s=0.0, compilations=0, flips=0, collapses=0, weights=(1.0, 1.0, 1.0), q_start=1.0,
+                           q_guard=0.1, q_min=1.0, points=mesh.points if stored else None,
+                           triangles=mesh.triangles if stored else None)
+
+    hist = [record("stage1", 5, True), record("stage2", 7, False), record("snap", 3, True)]  # stage 2: no mesh, skipped
     out = gradient_errors_along(hist, curves)
     assert len(out) == 1 and out[0]["evaluations"] == 5 and out[0]["stage"] == "stage1"
     assert out[0]["angle_deg"] == gradient_error(mesh, curves)["angle_deg"]

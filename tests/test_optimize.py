@@ -5,11 +5,12 @@ import jax
 import numpy as np
 import pytest
 
-from meshopt_jax import _conform as conform, examples, _geometry as geometry, mesh_model, quality_report, _sizing as sizing
+from meshopt_jax import _regions as regions, examples, _geometry as geometry, mesh_model, quality_report, _sizing as sizing
 from meshopt_jax._curves import Curve
 from meshopt_jax._initial import initial_mesh
 from meshopt_jax._mesh import Mesh, radius_ratios_host, signed_areas_host
-from meshopt_jax._optimize import optimize
+from meshopt_jax import MeshoptError, Options, optimize
+from meshopt_jax._options import InitialMeshOptions
 from meshopt_jax._sizing import VelocityModel
 
 
@@ -40,9 +41,9 @@ def _q_di(mesh, size):
 def small_runs():
     model, curves, scaleref = small_problem()
     size = sizing.size_field(model, scaleref=scaleref)
-    start = initial_mesh(model, curves, size=size)
+    start = initial_mesh(model, curves, size=size, options=InitialMeshOptions(on_curves=False))
     runs = {
-        mode: optimize(start, model, curves, size=size, gradient=mode, keep_meshes=True)
+        mode: optimize(start, model, curves, size=size, options=Options().replace(gradient=mode, keep_meshes=True))
         for mode in ("exact", "thesis")
     }
     return model, curves, size, start, runs
@@ -73,84 +74,116 @@ def test_small_model_result_is_valid_and_conforming(small_runs):
 def test_stage_energies_do_not_increase_and_stage1_keeps_fixed_vertices(small_runs):
     _, _, _, start, runs = small_runs
     for res in runs.values():
-        for h in res.history:
-            total = np.asarray(h["total"])
+        for h in res.records:
+            total = np.asarray(h.total)
             total = total[np.isfinite(total)]
-            assert total[-1] <= total[0] + 1e-12, h["stage"]
-        stage1 = res.history[0]
-        assert stage1["stage"] == "stage1"
-        np.testing.assert_array_equal(stage1["points"][start.fixed], start.points[start.fixed])
-        assert not np.allclose(stage1["points"][~start.fixed], start.points[~start.fixed])
+            assert total[-1] <= total[0] + 1e-12, h.stage
+        stage1 = res.records[0]
+        assert stage1.stage == "stage1"
+        np.testing.assert_array_equal(stage1.points[start.fixed], start.points[start.fixed])
+        assert not np.allclose(stage1.points[~start.fixed], start.points[~start.fixed])
 
 
 def test_exact_and_thesis_modes_differ(small_runs):
     *_, runs = small_runs
-    a = [h for h in runs["exact"].history if h["stage"] == "stage2"]
-    b = [h for h in runs["thesis"].history if h["stage"] == "stage2"]
+    a = [h for h in runs["exact"].records if h.stage == "stage2"]
+    b = [h for h in runs["thesis"].records if h.stage == "stage2"]
     assert a and b
-    assert a[0]["f3"] != b[0]["f3"]
+    # The two gradients steer stage 2 differently: its f3 paths part by far more than
+    # round-off within the first solve.
+    fa, fb = a[0].f3, b[0].f3
+    k = min(len(fa), len(fb))
+    assert np.max(np.abs(fa[:k] - fb[:k])) > 1e-3 * fa[0]
     # Same stage 1 (f3 plays no part there), up to round-off: the two compiled programs
     # sum the gradient in different orders, which can end the solve a step apart.
-    ea, eb = (np.asarray(runs[m].history[0]["total"]) for m in ("exact", "thesis"))
+    ea, eb = (np.asarray(runs[m].records[0].total) for m in ("exact", "thesis"))
     np.testing.assert_allclose(ea[:50], eb[:50], rtol=1e-6)
     np.testing.assert_allclose(ea[-1], eb[-1], rtol=1e-5)
 
 
 def test_stage1_skips_f3_and_stage2_evaluates_it(small_runs):
     *_, runs = small_runs
-    hist = runs["exact"].history
-    assert hist[0]["stage"] == "stage1" and not np.any(hist[0]["f3"])
-    assert all(np.asarray(h["f3"]).max() > 0 for h in hist if h["stage"] == "stage2")
+    hist = runs["exact"].records
+    assert hist[0].stage == "stage1" and not np.any(hist[0].f3)
+    assert all(np.asarray(h.f3).max() > 0 for h in hist if h.stage == "stage2")
 
 
 def test_boundary_collapses_reuse_the_compiled_polish_solve(small_runs):
     *_, runs = small_runs
-    snaps = [h for h in runs["exact"].history if h["stage"] == "snap"]
+    snaps = [h for h in runs["exact"].records if h.stage == "snap"]
     # A collapse between two polish solves removes two triangles; the second solve still
     # runs the first one's compiled program (the triangle array is padded, not shortened).
-    pairs = [(a, b) for a, b in zip(snaps, snaps[1:]) if b["collapses"] > a["collapses"]]
+    pairs = [(a, b) for a, b in zip(snaps, snaps[1:]) if b.collapses > a.collapses]
     assert pairs
-    assert len({h["compilations"] for h in snaps}) == 1
+    assert len({h.compilations for h in snaps}) == 1
 
 
 def test_the_q_guard_halves_per_solve_but_not_round_after_round(small_runs):
     *_, runs = small_runs
     for res in runs.values():
         prev = None
-        for h in res.history:
-            assert 0 < h["q_guard"] < h["q_start"]
-            halved = min(0.1, 0.5 * h["q_start"])
-            if h["stage"] != "snap" or prev is None:
-                assert h["q_guard"] == halved
+        for h in res.records:
+            assert 0 < h.q_guard < h.q_start
+            halved = min(0.1, 0.5 * h.q_start)
+            if h.stage != "snap" or prev is None:
+                assert h.q_guard == halved
             else:  # the polish keeps the last solve's guard while its start allows
-                assert h["q_guard"] == min(0.1, max(prev, halved), 0.9 * h["q_start"])
-            if h["stage"] == "snap":
-                prev = h["q_guard"]
+                assert h.q_guard == min(0.1, max(prev, halved), 0.9 * h.q_start)
+            if h.stage == "snap":
+                prev = h.q_guard
             # the solve ends above its guard
-            assert h["q_min"] > h["q_guard"]
+            assert h.q_min > h.q_guard
 
 
 def test_compilations_stay_bounded(small_runs):
     *_, runs = small_runs
-    hist = runs["exact"].history
-    rounds = [h for h in hist if h["stage"] == "stage2"]
-    # One compile per (modes, bucket) pair, not one per round.
-    assert hist[-1]["compilations"] <= 3 + len(rounds)
+    hist = runs["exact"].records
+    # One compiled solve serves every stage and round (the buckets are sized up front):
+    # at most the first solve compiles, and no later one adds a compilation.
+    assert hist[0].compilations <= 1
+    assert all(h.compilations == hist[0].compilations for h in hist)
+
+
+def test_mesh_model_is_deterministic_and_re_entrant():
+    """Two calls in two threads at once give what each gives alone, bit for bit, records
+    included (no shared recorder); a different seed gives a different mesh."""
+    import threading
+
+    model, curves, scaleref = small_problem()
+    opts = {seed: Options().replace(seed=seed, max_steps=40, polish_rounds=1) for seed in (0, 1)}
+    alone = {seed: mesh_model(model, curves, scaleref=scaleref, options=o) for seed, o in opts.items()}
+    together = {}
+    threads = [
+        threading.Thread(target=lambda s=s: together.__setitem__(s, mesh_model(model, curves, scaleref=scaleref, options=opts[s])))
+        for s in opts
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for seed in opts:
+        a, b = alone[seed], together[seed]
+        np.testing.assert_array_equal(a.points, b.points)
+        np.testing.assert_array_equal(a.triangles, b.triangles)
+        assert [r.stage for r in a.records] == [r.stage for r in b.records]
+        for ra, rb in zip(a.records, b.records):
+            np.testing.assert_array_equal(ra.values, rb.values)
+    assert alone[0].points.shape != alone[1].points.shape or not np.array_equal(alone[0].points, alone[1].points)
 
 
 def test_snap_false_keeps_the_thesis_result(small_runs):
     model, curves, size, start, runs = small_runs
-    res = optimize(start, model, curves, size=size, snap=False)
-    assert all(h["stage"] != "snap" for h in res.history)
+    res = optimize(start, model, curves, size=size, options=Options().replace(snap=False))
+    assert all(h.stage != "snap" for h in res.records)
     rep = quality_report(res.mesh, model, curves, size=size)
     assert max(f["max"] for f in rep["curves"].values()) > 0.01  # not snapped
     assert res.fit_before_snap is not None
     # From a start seeded on the curves, the vertices on the domain corners and the
     # horizon's ends stay on them.
-    from meshopt_jax._conform import _key_points
+    from meshopt_jax._curves import key_points
 
-    seeded = optimize(initial_mesh(model, curves, size=size, on_curves=True), model, curves, size=size, snap=False)
-    keys = _key_points(curves)
+    seeded = optimize(initial_mesh(model, curves, size=size, options=InitialMeshOptions(on_curves=True)), model, curves, size=size, options=Options().replace(snap=False))
+    keys = key_points(curves)
     d = np.linalg.norm(seeded.untrimmed.points[None, :, :] - keys[:, None, :], axis=2).min(axis=1)
     assert len(keys) >= 6 and d.max() < 1e-9
 
@@ -161,7 +194,9 @@ def test_energy_parts_match_a_numpy_evaluation(random_mesh):
     differences."""
     import jax.numpy as jnp
 
-    from meshopt_jax._optimize import FLOOR_DI, FLOOR_Q, _energy_parts, _Modes
+    from meshopt_jax._energy import EnergyModes, energy_parts
+
+    FLOOR_Q = FLOOR_DI = 0.5  # the EnergyOptions defaults
 
     mesh = random_mesh(200, seed=4)
     lo, hi = mesh.points.min(0), mesh.points.max(0)
@@ -182,7 +217,7 @@ def test_energy_parts_match_a_numpy_evaluation(random_mesh):
         weights = jnp.asarray([*w, q_guard])
         return (frame, jnp.asarray(mesh.triangles), jnp.asarray(mask), grid, origin, spacing, jnp.asarray(scale), weights, None)
 
-    parts = _energy_parts(_Modes(gradient="exact", size_gradient="exact", with_fit=False))
+    parts = energy_parts(EnergyModes(gradient="exact", size_gradient="exact", with_fit=False))
     y = (jnp.asarray(y0), jnp.zeros(0))
     total, f1, f2, _ = parts(y, args(0.0))
 
@@ -215,10 +250,13 @@ def test_energy_parts_match_a_numpy_evaluation(random_mesh):
     "kwargs, message",
     [
         (dict(scaleref=-1.0), "scaleref must be a finite number > 0"),
-        (dict(scaleref=15.0, weights=(1.0, -1.0, 1.0)), "weights must be three finite numbers >= 0"),
-        (dict(scaleref=15.0, solver="newton"), "solver must be 'lbfgs' or 'bfgs'"),
-        (dict(scaleref=15.0, gradient="approx"), "gradient must be 'exact' or 'thesis'"),
+        (dict(scaleref=15.0, weights=(1.0, -1.0, 1.0)), r"weights\[1\] must be a finite number >= 0"),
+        (dict(scaleref=15.0, weights=(1.0, 1.0)), "weights must be three finite numbers >= 0"),
+        (dict(scaleref=15.0, solver="newton"), "solver must be one of 'lbfgs', 'bfgs'"),
+        (dict(scaleref=15.0, gradient="approx"), "gradient must be one of 'exact', 'thesis'"),
         (dict(scaleref=15.0, floor_weight=-1.0), "floor_weight must be a finite number >= 0"),
+        (dict(scaleref=15.0, max_rounds=0), "max_rounds must be an integer >= 1"),
+        (dict(scaleref=15.0, seed=-3), "seed must be an integer >= 0"),
     ],
 )
 def test_bad_requests_fail_before_any_solve(kwargs, message, monkeypatch):
@@ -226,8 +264,9 @@ def test_bad_requests_fail_before_any_solve(kwargs, message, monkeypatch):
 
     model, curves, _ = small_problem()
     monkeypatch.setattr(solvers, "solve", lambda *a, **k: pytest.fail("a solve ran"))
-    with pytest.raises(ValueError, match=message):
-        mesh_model(model, curves, **kwargs)
+    scaleref = kwargs.pop("scaleref")
+    with pytest.raises(MeshoptError, match=message):
+        mesh_model(model, curves, scaleref=scaleref, options=Options().replace(**kwargs))
 
 
 def test_curve_outside_the_model_fails_before_any_solve():
@@ -255,15 +294,13 @@ def test_builtin_models_reach_the_quality_bars(name):
     assert res.status == "ok"
     assert q.min() >= 0.5
     # The issue asks q mean >= 0.97; measured 0.9731, 0.9709, 0.9759 (model1, model2,
-    # zigzag_smooth), 0.001 left for run-to-run variation of the discrete flips.
-    assert q.mean() >= 0.969
-    assert rep["f1"] <= 0.10
+    # zigzag_smooth); the runs are deterministic.
+    assert q.mean() >= 0.97
+    assert rep.f1 <= 0.10
     assert di.min() >= 0.5
-    # The issue asks 0.05 scl; measured 0.033 to 0.045 over the models and runs (the
-    # bound leaves room for run-to-run variation of the discrete flips).
+    # The issue asks 0.05 scl; measured 0.033 to 0.045 over the models.
     for fit in rep["curves"].values():
-        assert fit["max"] <= 0.06
-    assert np.median([fit["max"] for fit in rep["curves"].values()]) <= 0.05
+        assert fit["max"] <= 0.05
 
 
 @pytest.mark.slow
@@ -271,9 +308,9 @@ def test_builtin_models_reach_the_quality_bars(name):
 def test_builtin_models_without_snapping_follow_the_curves(name):
     ex = examples.load(name)
     size = sizing.size_field(ex.model, scaleref=ex.scaleref)
-    res = mesh_model(ex.model, ex.curves, size=size, snap=False)
+    res = mesh_model(ex.model, ex.curves, size=size, options=Options().replace(snap=False))
     rep = quality_report(res.mesh, ex.model, ex.curves, size=size)
-    assert all(h["stage"] != "snap" for h in res.history)
+    assert all(h.stage != "snap" for h in res.records)
     # The issue asks 0.3 scl; measured 0.031 to 0.035 with the key vertices held.
     for fit in rep["curves"].values():
         assert fit["max"] <= 0.15
@@ -283,10 +320,11 @@ def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
     """Spoil the mesh between the first two polish solves (flip every edge it can, the
     wrong way): the second solve ends at a higher energy, so the first one's mesh is kept."""
     from meshopt_jax import _flips as flips
+    from meshopt_jax._mesh import interior_edges
 
     model, curves, scaleref = small_problem()
     size = sizing.size_field(model, scaleref=scaleref)
-    start = initial_mesh(model, curves, size=size)
+    start = initial_mesh(model, curves, size=size, options=InitialMeshOptions(on_curves=False))
     real = flips.flip_edges
     calls = {"polish": 0}
 
@@ -296,7 +334,7 @@ def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
             return out
         calls["polish"] += 1
         tri = np.array(out[0].triangles)
-        t1, k1, t2, k2 = flips.interior_edges(tri)
+        t1, k1, t2, k2 = interior_edges(tri)
         a, b = tri[t1, k1], tri[t1, (k1 + 1) % 3]
         c, d = tri[t1, (k1 + 2) % 3], tri[t2, (k2 + 2) % 3]
         keep = set(map(tuple, np.sort(protected, axis=1).tolist()))
@@ -312,12 +350,12 @@ def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
         return Mesh(p, tri), out[1] + int(used.sum() // 2)
 
     monkeypatch.setattr(flips, "flip_edges", spoiling)
-    res = optimize(start, model, curves, size=size, keep_meshes=True)
-    snaps = [h for h in res.history if h["stage"] == "snap"]
+    res = optimize(start, model, curves, size=size, options=Options(keep_meshes=True))
+    snaps = [h for h in res.records if h.stage == "snap"]
     assert calls["polish"] == 1 and len(snaps) == 2
-    assert snaps[1].get("reverted") and not snaps[0].get("reverted")
-    assert min(snaps[1]["total"]) >= min(snaps[0]["total"])
+    assert snaps[1].reverted and not snaps[0].reverted
+    assert min(snaps[1].total) >= min(snaps[0].total)
     # The result is the first polish solve's mesh, trimmed: same triangle count and q.
-    kept = Mesh(snaps[0]["points"], snaps[0]["triangles"])
-    q_kept = radius_ratios_host(kept.points, kept.triangles)[conform.inside_domain(kept, curves[0])]
+    kept = Mesh(snaps[0].points, snaps[0].triangles)
+    q_kept = radius_ratios_host(kept.points, kept.triangles)[regions.inside_domain(kept, curves[0])]
     np.testing.assert_allclose(np.sort(radius_ratios_host(res.points, res.triangles)), np.sort(q_kept))

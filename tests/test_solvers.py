@@ -3,8 +3,10 @@
 import jax.numpy as jnp
 import numpy as np
 
-from meshopt_jax._optimize import FLOOR_DI, FLOOR_Q, _floor_penalty
+from meshopt_jax._energy import floor_penalty
 from meshopt_jax._solvers import SolverOptions, solve
+
+FLOOR_Q = FLOOR_DI = 0.5  # the EnergyOptions defaults
 
 SCALES = jnp.asarray(np.geomspace(1.0, 30.0, 20))
 
@@ -31,8 +33,8 @@ def test_floor_penalty_is_zero_above_the_floors_and_quadratic_below():
     q = jnp.asarray([1.0, 0.9, FLOOR_Q, 0.3, 0.1])
     di = jnp.asarray([1.0, 1.2, 0.7, FLOOR_DI, 0.2])
     expect = (FLOOR_Q - 0.3) ** 2 + (FLOOR_Q - 0.1) ** 2 + (FLOOR_DI - 0.2) ** 2
-    np.testing.assert_allclose(float(_floor_penalty(q, di)), expect, rtol=1e-12)
-    assert float(_floor_penalty(jnp.asarray([0.8, 0.95]), jnp.asarray([0.9, 1.1]))) == 0.0
+    np.testing.assert_allclose(float(floor_penalty(q, di)), expect, rtol=1e-12)
+    assert float(floor_penalty(jnp.asarray([0.8, 0.95]), jnp.asarray([0.9, 1.1]))) == 0.0
 
 
 def test_restarts_continue_a_solve_that_stopped_on_small_changes():

@@ -1,0 +1,134 @@
+"""The energy every inner solve minimises (traced JAX): eq. 5-18a plus our floor and guard.
+
+``total = w1 f1 + w2 f2 + w3 f3 + w_floor * floor penalty``, +inf where any counted or
+padded triangle has q at or below the guard. f1 (eq. 5-4), f2 (eq. 5-6) and the floor
+penalty come from one chunked pass over the triangles (``triangle_sums``); f3 (eq. 5-15)
+from the crossing polygons. The variables ``y = (xy, s)`` are free vertices' preconditioned
+coordinates and sliding vertices' arc lengths (``positions``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from . import _energies as energies, _fit as fit, _geometry as geometry, _sizing as sizing
+from ._options import EnergyOptions
+from ._triangle_sums import triangle_sums
+
+__all__ = ["EnergyModes", "energy_parts", "floor_penalty", "positions", "clear_caches"]
+
+
+@dataclasses.dataclass(frozen=True)
+class EnergyModes:
+    """The static (compile-time) choices of the energy; it keys the compiled solve.
+
+    gradient: f3's crossing points, "exact" or "thesis" (fit.fit_energy); size_gradient:
+    scl at the centroid, "exact" or "thesis" (sizing.sample_scl); with_fit: False only
+    when there are no curves or w3 = 0; floor_q, floor_di: where the floor penalty starts.
+    """
+
+    gradient: str = "exact"
+    size_gradient: str = "exact"
+    with_fit: bool = False
+    floor_q: float = 0.5
+    floor_di: float = 0.5
+
+    @classmethod
+    def from_options(cls, options: EnergyOptions, with_fit: bool) -> EnergyModes:
+        return cls(options.gradient, options.size_gradient, bool(with_fit), options.floor_q, options.floor_di)
+
+
+def positions(y, frame):
+    """Scaled vertex positions ``(n, 2)`` from the variables ``y = (xy (n, 2), s (k,))`` (traced).
+
+    ``frame = (y_start (n, 2), fixed (n,), slide, vscale (n,))``. Free vertices are
+    ``xy * vscale`` (the diagonal preconditioner); fixed vertices keep their start
+    position (the thesis's mask on the gradient, 5-3); sliding vertices sit on the curve
+    polylines at arc length s. Every stage uses this one form (padding entries of s point
+    past the last vertex and are dropped), so one compiled solve serves stage 1, stage 2
+    and the snapped polish.
+    """
+    y_start, fixed, slide, vscale = frame
+    xy, s = y
+    points = jnp.where(fixed[:, None], y_start, xy * vscale[:, None])
+    s = jnp.clip(s, slide["lo"], slide["hi"])
+    on_curve = jnp.stack(
+        [jnp.interp(s, slide["knots"], slide["knot_xy"][:, 0]), jnp.interp(s, slide["knots"], slide["knot_xy"][:, 1])],
+        axis=1,
+    )
+    return points.at[slide["index"]].set(on_curve, mode="drop")
+
+
+def floor_penalty(
+    q: Float[Array, " m"], di_scl: Float[Array, " m"], mask=None, floor_q: float = 0.5, floor_di: float = 0.5
+) -> Float[Array, ""]:
+    """sum_t relu(floor_q - q_t)^2 + relu(floor_di - di_t / scl_t)^2 (beyond the thesis; traced).
+
+    f1 and f2 are means over all triangles, so at 1e5 triangles one collapsing triangle
+    barely moves them and the solver will crush one to fit a curve corner. This sum gives
+    each triangle below the floors a pull of order one whatever the mesh size, and is zero
+    for every triangle above them (a good mesh does not feel it). ``mask`` (m,) weights
+    the triangles (default all 1).
+    """
+    per = jnp.square(jnp.maximum(floor_q - q, 0.0)) + jnp.square(jnp.maximum(floor_di - di_scl, 0.0))
+    return jnp.sum(per if mask is None else mask * per)
+
+
+@functools.lru_cache(maxsize=32)
+def energy_parts(modes: EnergyModes):
+    """``parts(y, args) -> (total, f1, f2, f3)`` for one set of modes (traced).
+
+    Coordinates are scaled (metres / scale); args = (frame, triangles, mask, grid,
+    origin, spacing, scale, weights (w1, w2, w3, floor weight, q guard), polygons); mask
+    (m,) is 1 for the triangles f1, f2 and the floor penalty count (after snapping: those
+    inside the domain) and 0 for the others, which only have to stay valid. The same
+    function object is returned for the same modes, so the compiled solve is reused.
+    """
+
+    def terms(c, mask, params):
+        """Sums over one chunk: mask (di/scl - 1)^2, mask (1 - q)^2, mask penalty, mask, q <= guard."""
+        grid, origin, spacing, scale, q_guard = params
+        di, q = geometry.di_q_from_corners(*c)
+        centre = jnp.stack([(c[0] + c[1] + c[2]) / 3.0, (c[3] + c[4] + c[5]) / 3.0], axis=1)
+        scl = sizing.sample_scl(grid, origin, spacing, centre * scale, modes.size_gradient) / scale
+        r = di / scl
+        return jnp.stack(
+            [
+                jnp.sum(mask * jnp.square(r - 1.0)),
+                jnp.sum(mask * jnp.square(1.0 - q)),
+                floor_penalty(q, r, mask, modes.floor_q, modes.floor_di),
+                jnp.sum(mask),
+                jnp.sum(jnp.where(q > q_guard, 0.0, 1.0)),
+            ]
+        )
+
+    def parts(y, args):
+        frame, triangles, mask, grid, origin, spacing, scale, weights, polygons = args
+        points = positions(y, frame)
+        s = triangle_sums(terms, points, triangles, mask, (grid, origin, spacing, scale, weights[4]))
+        f1 = energies.root_mean(s[0], s[3])
+        f2 = energies.root_mean(s[1], s[3])
+        zero = jnp.zeros((), points.dtype)
+        if modes.with_fit:
+            # Skipped at run time where w3 = 0 (stage 1, which shares this compiled solve):
+            # the polygon areas and their gradient cost about as much as f1 + f2.
+            f3 = jax.lax.cond(
+                weights[2] != 0, lambda: fit.fit_energy(points, polygons, gradient=modes.gradient), lambda: zero
+            )
+        else:
+            f3 = zero
+        total = weights[0] * f1 + weights[1] * f2 + weights[2] * f3 + weights[3] * s[2]
+        total = jnp.where(s[4] > 0, jnp.inf, total)
+        return total, f1, f2, f3
+
+    return parts
+
+
+def clear_caches() -> None:
+    """Forget the energy functions (and so the compiled solves keyed on them)."""
+    energy_parts.cache_clear()

@@ -1,0 +1,122 @@
+"""The main job as a composition of stages (thesis figure 5-3 plus our snap step).
+
+``optimize``: stage 1, stage 2, snap, polish, trim. ``mesh_model``: the initial
+size-adapted mesh (5-1), then ``optimize``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from . import _stages as stages
+from ._curves import Curve
+from ._mesh import Mesh
+from ._options import Options
+from ._problem import Problem, check_inputs, resolve_size, stage_reporter
+from ._records import SolveRecord
+from ._result import MeshResult
+from ._sizing import SizeField, VelocityModel
+from ._state import MeshState
+
+__all__ = ["optimize", "mesh_model"]
+
+
+def _options(options) -> Options:
+    if not isinstance(options, Options):
+        from ._errors import MeshoptError
+
+        raise MeshoptError(f"options must be a meshopt_jax.Options, got {options!r}")
+    return options
+
+
+def optimize(
+    mesh: Mesh,
+    model: VelocityModel,
+    curves: Sequence[Curve],
+    *,
+    scaleref: float | None = None,
+    size: SizeField | None = None,
+    fixed: np.ndarray | None = None,
+    options: Options = Options(),
+    progress=None,
+) -> MeshResult:
+    """Optimise any starting mesh covering the domain: the two stages, snap, polish, trim.
+
+    Args:
+        mesh: the starting mesh (from ``initial_mesh``, Gmsh, Triangle, ...); it must cover
+            the closed domain curve.
+        model, curves: the velocity model and the curves (the first closed one bounds the
+            domain; open ones are interfaces and faults).
+        scaleref / size: the size rule (eq. 5-1, metres) or a ready SizeField.
+        fixed: stage 1's fixed vertices; default ``mesh.fixed`` or the mesh boundary.
+        options: see ``Options`` (energy, solve, stage 2, polish groups).
+        progress: None (quiet), a ``logging.Logger`` or ``progress(stage, i, n, info)``.
+    """
+    options = _options(options)
+    domain, curves = check_inputs(model, curves)
+    size = resolve_size(model, scaleref, size)
+    problem = Problem.build(mesh, curves, domain, size, options, progress)
+    if fixed is None:
+        fixed = mesh.fixed if mesh.fixed is not None else mesh.boundary_vertices()
+    state = MeshState(mesh.points, np.asarray(mesh.triangles), np.asarray(fixed, bool),
+                      slide_bucket=problem.initial_slide_bucket())
+    records: list[SolveRecord] = []
+    for stage in (stages.stage1, stages.stage2, stages.snap, stages.polish):
+        state, new = stage(problem, state)
+        records.extend(new)
+    untrimmed, layer_full, trimmed, layer, curve_edges = stages.trimmed(problem, state)
+    status = _status(records)
+    problem.report("done", {"triangles": trimmed.n_triangles, "points": trimmed.n_points, "status": status})
+    return MeshResult(
+        mesh=trimmed, layer=layer, curve_edges=curve_edges, records=tuple(_cumulative(records)), status=status,
+        untrimmed=untrimmed, untrimmed_layer=layer_full, scale=problem.scale, fit_before_snap=state.fit_before_snap,
+    )
+
+
+def _status(records: Sequence[SolveRecord]) -> str:
+    """"ok", or the last stage-1 / stage-2 solve that left no usable mesh."""
+    status = "ok"
+    for r in records:
+        if r.stage in ("stage1", "stage2") and not r.result.usable:
+            status = "stage1: " + r.result.value if r.stage == "stage1" else f"stage2 round {r.round}: {r.result.value}"
+    return status
+
+
+def _cumulative(records: Sequence[SolveRecord]) -> list[SolveRecord]:
+    """Each record's ``compilations`` counted over the whole call up to it."""
+    out, total = [], 0
+    for r in records:
+        total += r.compilations
+        out.append(dataclasses.replace(r, compilations=total))
+    return out
+
+
+def mesh_model(
+    model: VelocityModel,
+    curves: Sequence[Curve],
+    *,
+    scaleref: float | None = None,
+    size: SizeField | None = None,
+    options: Options = Options(),
+    progress=None,
+) -> MeshResult:
+    """The main job: the initial size-adapted mesh (5-1, ``options.initial``), then :func:`optimize`.
+
+    With ``options.initial.on_curves`` (default) the start already has vertices along the
+    curves, which keeps the triangles next to them well shaped; False is the thesis's
+    start (MESH2D without the curves), where stage 2 does all the fitting. Bad input (a
+    curve outside the model, scaleref <= 0, too many triangles) is refused before any solve.
+    """
+    from ._initial import initial_mesh
+
+    options = _options(options)
+    check_inputs(model, curves)
+    size = resolve_size(model, scaleref, size)
+    t0 = time.perf_counter()
+    mesh = initial_mesh(model, curves, size=size, options=options.initial, progress=progress)
+    stage_reporter(progress)("initial", {"triangles": mesh.n_triangles, "time_s": time.perf_counter() - t0})
+    return optimize(mesh, model, curves, size=size, options=options, progress=progress)

@@ -1,0 +1,178 @@
+"""The fixed frame of one pipeline call (host): inputs, options, solver units, static arrays.
+
+Everything here is set once when ``optimize`` starts and never changes while the stages
+run; what changes lives in ``MeshState``. Metres become solver units, and back, only in
+``Problem.to_solver`` and ``Problem.to_metres``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from jaxtyping import Bool, Float
+
+from . import _conform as conform, _curves as curves_mod, _sizing as sizing
+from ._curves import Curve
+from ._energy import EnergyModes
+from ._errors import MeshoptError
+from ._mesh import Mesh
+from ._options import Options
+from ._polygons import bucket_size
+from ._progress import reporter
+from ._solvers import SolverOptions
+
+__all__ = ["Problem", "solver_scale", "check_inputs", "resolve_size", "stage_reporter"]
+
+
+def solver_scale(size: sizing.SizeField, points: Float[np.ndarray, "n 2"]) -> float:
+    """The length (m) the solver divides coordinates by (host).
+
+    A power of two near the median target size at the vertices: scaling is then exact in
+    floating point, so fixed vertices come back bit for bit.
+    """
+    return float(2.0 ** np.round(np.log2(np.median(size.sample(points)))))
+
+
+def check_inputs(model, curves: Sequence[Curve]) -> tuple[Curve, list[Curve]]:
+    """Every curve inside the model, and the domain curve among them (host)."""
+    curves = list(curves)
+    for c in curves:
+        c.check_inside(model)
+    closed = [c for c in curves if c.closed]
+    if not closed:
+        raise MeshoptError("no closed domain curve among the curves: the first closed curve bounds the domain")
+    return closed[0], curves
+
+
+def resolve_size(model, scaleref, size) -> sizing.SizeField:
+    if size is not None:
+        return size
+    if scaleref is None:
+        raise MeshoptError("give scaleref (eq. 5-1, metres) or a SizeField as size=")
+    if not (np.isfinite(scaleref) and scaleref > 0):
+        raise MeshoptError(f"scaleref must be a finite number > 0 (metres), got {scaleref}")
+    return sizing.size_field(model, scaleref=scaleref)
+
+
+def _corner_mask(points: np.ndarray) -> np.ndarray:
+    """The vertices at the four corners of the points' bounding box (host)."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    tol = 1e-9 * np.max(hi - lo)
+    mask = np.zeros(len(points), dtype=bool)
+    for cx in (lo[0], hi[0]):
+        for cz in (lo[1], hi[1]):
+            d = np.abs(points[:, 0] - cx) + np.abs(points[:, 1] - cz)
+            k = int(np.argmin(d))
+            if d[k] <= 2 * tol:
+                mask[k] = True
+    return mask
+
+
+def _at_key_points(points: np.ndarray, curves: Sequence[Curve]) -> np.ndarray:
+    """The vertices that sit on a key point of the curves (a corner, an open curve's end,
+    a junction), as ``initial_mesh(on_curves=True)`` places them (host)."""
+    mask = np.zeros(len(points), bool)
+    keys = curves_mod.key_points(curves) if curves else np.zeros((0, 2))
+    if len(keys):
+        from scipy.spatial import cKDTree
+
+        d, k = cKDTree(points).query(keys)
+        mask[k[d <= 1e-9 * float(np.ptp(points, axis=0).max())]] = True
+    return mask
+
+
+def stage_reporter(progress) -> Callable[[str, dict], None]:
+    """``report(stage, info)`` on top of the shared ``progress(stage, i, n, info)``."""
+    report = reporter(progress, "optimise")
+    return lambda stage, info: report(stage, info.get("round", 0), info.get("rounds", 1), info)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Problem:
+    """The frame of one ``optimize`` call (host data; the jax arrays are static inputs).
+
+    Attributes:
+        options: all options; ``solver``: the resolved key of the compiled solve;
+            ``modes``: the energy's static choices.
+        size: the size field (scl, eq. 5-1); ``grid``, ``origin``, ``spacing``: its jax arrays.
+        curves: all curves; ``domain``: the first closed one; ``scaled_curves``: in solver units.
+        scale: metres per solver unit (a power of two, so conversions are exact).
+        vscale: ``(n,)`` each vertex's target size over the median, the diagonal
+            preconditioner (the energies are scale-free per triangle, so their curvature
+            in a vertex's coordinates goes as 1 / scl^2; dividing it out evens the
+            conditioning across a graded mesh: fewer L-BFGS steps on model2, whose scl
+            varies threefold).
+        knots: ``(knots (K,), knot_xy (K, 2))``, all curves end to end on one arc-length
+            axis in solver units (the sliding parametrisation).
+        n_triangles: the start's triangle count: every solve's triangle array is padded to
+            it, so collapses never recompile.
+        corners, key_fixed: ``(n,)`` the bounding-box corners (fixed in stage 2), and the
+            vertices on key points held in the stages when nothing snaps them later.
+        report: ``report(stage, info)`` progress.
+    """
+
+    options: Options
+    solver: SolverOptions
+    modes: EnergyModes
+    size: sizing.SizeField
+    grid: object
+    origin: object
+    spacing: object
+    curves: tuple[Curve, ...]
+    domain: Curve
+    scaled_curves: tuple[Curve, ...]
+    scale: float
+    vscale: Float[np.ndarray, " n"]
+    knots: tuple[np.ndarray, np.ndarray]
+    n_triangles: int
+    corners: Bool[np.ndarray, " n"]
+    key_fixed: Bool[np.ndarray, " n"]
+    report: Callable[[str, dict], None]
+
+    @classmethod
+    def build(cls, mesh: Mesh, curves: Sequence[Curve], domain: Curve, size, options: Options, progress) -> Problem:
+        """The frame for optimising ``mesh`` (host)."""
+        scale = solver_scale(size, mesh.points)
+        grid, origin, spacing = size.jax_arrays()
+        snap = options.polish.snap
+        with_fit = bool(curves) and options.energy.weights[2] > 0
+        scaled = tuple(Curve(c.points / scale, closed=c.closed, name=c.name) for c in curves)
+        knots = (np.array([0.0, 1.0]), np.zeros((2, 2)))
+        if curves:
+            base = conform.slide_parameters(np.zeros((1, 2)), scaled, {}, np.zeros(1, bool))
+            knots = (base["knots"], base["knot_xy"])
+        s = options.solve
+        return cls(
+            options=options,
+            solver=SolverOptions(name=s.solver, rtol=s.rtol, atol=s.atol, max_steps=s.steps(snap), history_length=s.history_length),
+            modes=EnergyModes.from_options(options.energy, with_fit),
+            size=size, grid=grid, origin=origin, spacing=spacing,
+            curves=tuple(curves), domain=domain, scaled_curves=scaled,
+            scale=scale,
+            vscale=size.sample(np.asarray(mesh.points)) / scale,
+            knots=knots,
+            n_triangles=mesh.n_triangles,
+            corners=_corner_mask(mesh.points),
+            key_fixed=_at_key_points(mesh.points, curves) if not snap else np.zeros(mesh.n_points, bool),
+            report=stage_reporter(progress),
+        )
+
+    @property
+    def with_fit(self) -> bool:
+        return self.modes.with_fit
+
+    def to_solver(self, points: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, "n 2"]:
+        """Metres to solver units (exact: the scale is a power of two)."""
+        return points / self.scale
+
+    def to_metres(self, y: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, "n 2"]:
+        """Solver units to metres."""
+        return y * self.scale
+
+    def initial_slide_bucket(self) -> int:
+        """Room for about one sliding vertex per local edge length along every curve, and
+        half as many again: one compiled solve serves every polish round."""
+        est = sum(c.length / (np.sqrt(3.0) * float(self.size.sample(c.points).min())) for c in self.curves)
+        return bucket_size(int(1.5 * est) + 1, 64) if self.curves else 64

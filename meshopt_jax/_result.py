@@ -1,0 +1,50 @@
+"""The pipeline's result record (host, frozen)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ._mesh import Mesh
+from ._records import SolveRecord
+
+__all__ = ["MeshResult"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MeshResult:
+    """A finished mesh with what a simulation needs next.
+
+    Attributes:
+        mesh: the final (trimmed) Mesh; ``points (n, 2)`` and ``triangles (m, 3)`` below.
+        layer: ``(m,)`` int32, the region between the curves each triangle lies in,
+            numbered from the top (smallest mean depth) down.
+        curve_edges: curve name -> ``(k, 2)`` int32 mesh edges (vertex pairs) along it,
+            in curve order.
+        records: one ``SolveRecord`` per inner solve, in order (stage, round, energies per
+            evaluation, steps, result, guard, ...).
+        status: "ok", or why the best valid mesh was returned instead of a converged one.
+        untrimmed, untrimmed_layer: the mesh of the padded box before trimming, and its layers.
+        scale: the length (m) the solver coordinates were divided by (a power of two).
+        fit_before_snap: the largest curve-to-mesh distance (units of scl) after stage 2,
+            before snapping: the thesis's result.
+    """
+
+    mesh: Mesh
+    layer: np.ndarray
+    curve_edges: dict[str, np.ndarray]
+    records: tuple[SolveRecord, ...]
+    status: str
+    untrimmed: Mesh
+    untrimmed_layer: np.ndarray
+    scale: float
+    fit_before_snap: float | None = None
+
+    @property
+    def points(self) -> np.ndarray:
+        return self.mesh.points
+
+    @property
+    def triangles(self) -> np.ndarray:
+        return self.mesh.triangles

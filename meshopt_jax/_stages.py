@@ -1,0 +1,163 @@
+"""The pipeline's stages (host drivers), each ``(problem, state) -> (state, records)``.
+
+Thesis figure 5-3: stage 1 (f1 + f2, box boundary fixed, figure 5-7), stage 2 (f1 + f2 +
+w3n f3, rounds of crossing search and solve, figures 5-8, 5-9); then our snap step and
+polish rounds (conforming output). ``finish`` trims and tags the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions
+from ._problem import Problem
+from ._records import SolveRecord
+from ._state import MeshState
+from ._transitions import chain_edges, collapse_boundary, current_mesh, flip, inner_solve, polygons
+
+__all__ = ["stage1", "stage2", "snap", "polish", "trimmed"]
+
+Records = list[SolveRecord]
+
+
+def stage1(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
+    """f1 + f2 with the box boundary (and, without snapping, the key points) fixed, then flips."""
+    w1, w2, _ = problem.options.energy.weights
+    # Stage 1 carries the polygons with w3 = 0, so that it shares stage 2's compiled solve.
+    polys = None
+    if problem.with_fit:
+        polys, state = polygons(problem, state)
+    state = state.replace(fixed=state.fixed | problem.key_fixed)
+    state, record = inner_solve(problem, state, "stage1", 0, (w1, w2, 0.0), polys)
+    return flip(problem, state), [record]
+
+
+def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
+    """Rounds of (crossing search, solve of f1 + f2 + w3n f3, flips that keep the chains),
+    only the box corners fixed, until the crossings repeat, f3 stops falling, a solve
+    fails, or ``max_rounds``."""
+    if not problem.with_fit:
+        return state, []
+    opt = problem.options
+    w1, w2, w3 = opt.energy.weights
+    state = state.replace(fixed=problem.corners | problem.key_fixed)
+    records: Records = []
+    signature, w3n, f3_prev = None, None, np.inf
+    for rnd in range(opt.stage2.max_rounds):
+        polys, state = polygons(problem, state)
+        if polys.signature() == signature:
+            break
+        signature = polys.signature()
+        if w3n is None:
+            f3_start = fit.fit_energy_host(problem.to_solver(state.points), polys)
+            w3n = fit.normalised_weight(w3, f3_start, opt.energy.w3_offset)  # eqs. 5-19, 5-20
+        state, record = inner_solve(problem, state, "stage2", rnd, (w1, w2, w3n), polys)
+        records.append(record)
+        f3_new = fit.fit_energy_host(problem.to_solver(state.points), polys)
+        if not record.result.usable:
+            break
+        state = flip(problem, state, chain_edges(conform.curve_chains(current_mesh(state), problem.curves)))
+        if f3_new >= opt.stage2.f3_decrease * f3_prev:
+            break
+        f3_prev = f3_new
+    return state, records
+
+
+def snap(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
+    """Measure the thesis's fit, then (``snap=True``) move each chain vertex onto its curve
+    and flip; snapped vertices will slide along their curves, key points stay put."""
+    if not problem.curves:
+        return state, []
+    mesh = current_mesh(state)
+    fit_before = max(quality.curve_distances(mesh, c, problem.size)["max"] for c in problem.curves)
+    state = state.replace(fit_before_snap=fit_before)
+    if not problem.options.polish.snap:
+        return state, []
+    chains = conform.curve_chains(mesh, problem.curves)
+    points, snapped, at_key = conform.snap_to_curves(mesh, problem.curves, chains)
+    state = state.replace(points=points, chains=chains, snapped=snapped, at_key=at_key)
+    state = flip(problem, state, chain_edges(chains))
+    slide = _slide(problem, state)
+    taken = np.isin(np.arange(len(points)), slide["index"])
+    fixed = problem.corners | problem.key_fixed | at_key | (snapped & ~taken)
+    return state.replace(fixed=fixed), []
+
+
+def _slide(problem: Problem, state: MeshState) -> dict:
+    y = problem.to_solver(state.points)
+    return conform.slide_parameters(y, problem.scaled_curves, state.chains, state.sliding)
+
+
+def polish(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
+    """Rounds of (boundary collapses, snapped solve, flips) after snapping.
+
+    f1 and f2 count only the triangles inside the domain (the padding is trimmed off and
+    must only stay valid); f3 measures the chord areas between each curve and its chain.
+    After the first solve the flips may trade shape for valence (``polish_trade``), after
+    later ones they only raise q; a round that ends at a higher energy than the round
+    before is undone: the state before it is kept.
+    """
+    opt = problem.options
+    if not (problem.curves and opt.polish.snap):
+        return state, []
+    name = problem.domain.label(problem.curves.index(problem.domain))
+    records: Records = []
+    best, w3p = None, None
+    for k in range(opt.polish.polish_rounds):
+        if opt.polish.collapse_boundary:
+            state = collapse_boundary(problem, state, name)
+        state, record, w3p = _polish_solve(problem, state, k, w3p)
+        if best is not None and not record.final_energy < best[1]:
+            # The flips (and collapses) before this solve cost more than it won back.
+            records.append(dataclasses.replace(record, reverted=True))
+            state = best[0]
+            break
+        records.append(record)
+        best = (state, record.final_energy)
+        before = state.flips
+        if k == 0 and opt.polish.polish_rounds > 1:
+            state = flip(problem, state, chain_edges(state.chains), "valence", opt.polish.polish_trade)
+        else:
+            state = flip(problem, state, chain_edges(state.chains), "quality")
+        if state.flips == before:
+            break
+    return state, records
+
+
+def _polish_solve(problem: Problem, state: MeshState, k: int, w3p):
+    """One snapped solve: sliding vertices on their curves, the chord f3 (its weight
+    normalised once, eqs. 5-19, 5-20, in the first round: in later rounds the smaller f3
+    would raise it tenfold and squeeze the triangles along the curves)."""
+    opt = problem.options
+    w1, w2, w3 = opt.energy.weights
+    slide = _slide(problem, state)
+    polys = None
+    if problem.with_fit:
+        polys, state = polygons(problem, state)
+        if w3p is None:
+            f3 = fit.fit_energy_host(problem.to_solver(state.points), polys)
+            w3p = opt.energy.chord_weight * fit.normalised_weight(w3, f3, opt.energy.w3_offset)
+    inside = regions.inside_domain(current_mesh(state), problem.domain)
+    hold = state.q_guard if k else None
+    state, record = inner_solve(problem, state, "snap", k, (w1, w2, w3p or 0.0), polys, slide=slide, inside=inside, hold_guard=hold)
+    return state, record, w3p
+
+
+def trimmed(problem: Problem, state: MeshState):
+    """The final mesh: chains and layers on the padded mesh, then trimmed to the domain.
+
+    Returns ``(untrimmed, layer_full, trimmed, layer, curve_edges)``.
+    """
+    mesh = current_mesh(state)
+    if problem.curves:
+        chains = conform.curve_chains(mesh, problem.curves)
+        layer_full = regions.layers(mesh, chains)
+    else:
+        chains = {}
+        layer_full = np.zeros(mesh.n_triangles, np.int32)
+    cut, kept_tri, vertex_map = regions.trim(mesh, problem.domain)
+    curve_edges = regions.edges_in(chains, vertex_map)
+    layer = regions.renumber_layers(layer_full[kept_tri], cut)
+    return mesh, layer_full, cut, layer, curve_edges

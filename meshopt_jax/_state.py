@@ -1,0 +1,70 @@
+"""The one explicit state the pipeline's stages pass along (host, frozen)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+
+import numpy as np
+from jaxtyping import Bool, Float, Int
+
+__all__ = ["MeshState"]
+
+
+def _frozen(a):
+    if a is None:
+        return None
+    a = np.array(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MeshState:
+    """Where the optimisation stands between two steps of the pipeline.
+
+    Each stage takes a state and returns a new one (``state.replace(...)``); undoing a
+    polish round is keeping the state before it. Arrays are read-only copies.
+
+    Attributes:
+        points: ``(n, 2)`` vertex positions in metres.
+        triangles: ``(m, 3)`` the current connectivity (flips and collapses change it;
+            never more than the start's count, to which every solve pads).
+        fixed: ``(n,)`` the vertices the next solve holds still.
+        snapped, at_key: ``(n,)`` after snapping, the vertices on their curve and those of
+            them on a key point (corner, junction, curve end); None before.
+        chains: curve name -> its ordered chain of mesh vertices (after snapping).
+        q_guard: the last polish solve's guard, which the next one holds (None before).
+        poly_bucket, slide_bucket: the padded sizes of the crossing polygons and of the
+            sliding vertices; they only grow, so one compiled solve serves all rounds.
+        flips, collapses: edge flips and boundary collapses so far.
+        fit_before_snap: the largest curve-to-mesh distance (units of scl) after stage 2.
+    """
+
+    points: Float[np.ndarray, "n 2"]
+    triangles: Int[np.ndarray, "m 3"]
+    fixed: Bool[np.ndarray, " n"]
+    snapped: Bool[np.ndarray, " n"] | None = None
+    at_key: Bool[np.ndarray, " n"] | None = None
+    chains: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    q_guard: float | None = None
+    poly_bucket: int = 64
+    slide_bucket: int = 64
+    flips: int = 0
+    collapses: int = 0
+    fit_before_snap: float | None = None
+
+    def __post_init__(self):
+        for name in ("points", "triangles", "fixed", "snapped", "at_key"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        object.__setattr__(self, "chains", {k: _frozen(v) for k, v in dict(self.chains).items()})
+
+    def replace(self, **changes) -> MeshState:
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def sliding(self) -> Bool[np.ndarray, " n"]:
+        """The snapped vertices that slide along their curve (not those on key points)."""
+        if self.snapped is None:
+            return np.zeros(len(self.points), bool)
+        return self.snapped & ~self.at_key
