@@ -20,7 +20,7 @@ from . import _energies as energies, _fit as fit, _geometry as geometry, _sizing
 from ._options import EnergyOptions
 from ._triangle_sums import triangle_sums
 
-__all__ = ["EnergyModes", "energy_parts", "floor_penalty", "positions", "clear_caches"]
+__all__ = ["EnergyModes", "energy_parts", "energy_and_gradient", "floor_penalty", "positions", "clear_caches"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,6 +129,49 @@ def energy_parts(modes: EnergyModes):
     return parts
 
 
+@functools.lru_cache(maxsize=8)
+def _value_and_grad(modes: EnergyModes):
+    parts = energy_parts(modes)
+
+    def f(xy, args):
+        total, f1, f2, f3 = parts((xy, jnp.zeros(0, xy.dtype)), args)
+        return total, (f1, f2, f3)
+
+    return jax.jit(jax.value_and_grad(f, has_aux=True))
+
+
+def energy_and_gradient(
+    points: Float[Array, "n 2"],
+    triangles,
+    size,
+    *,
+    scale: float,
+    weights=(1.0, 15.0, 0.0),
+    floor_weight: float = 0.0,
+    polygons=None,
+    modes: EnergyModes = EnergyModes(),
+) -> tuple[tuple[float, float, float, float], Float[Array, "n 2"]]:
+    """The optimiser's energy at a mesh and its gradient (host entry, jitted inside).
+
+    ``points`` in metres, every vertex free, every triangle counted, no guard;
+    coordinates divided by ``scale`` as the solves do. Returns ``((total, f1, f2, f3),
+    d total / d (points / scale))``. With ``floor_weight=0`` it is eq. 5-18a.
+    """
+    import numpy as np
+
+    y = jnp.asarray(np.asarray(points, dtype=np.float64) / scale)
+    n, m = y.shape[0], len(triangles)
+    slide = {"knots": jnp.asarray([0.0, 1.0]), "knot_xy": jnp.zeros((2, 2)), "index": jnp.zeros(0, jnp.int64),
+             "lo": jnp.zeros(0), "hi": jnp.zeros(0)}
+    frame = (y, jnp.zeros(n, bool), slide, jnp.ones(n))
+    grid, origin, spacing = size.jax_arrays()
+    w = jnp.asarray([*weights, floor_weight, -2.0], dtype=jnp.float64)  # q >= -1: no guard
+    args = (frame, jnp.asarray(triangles), jnp.ones(m), grid, origin, spacing, jnp.asarray(scale), w, polygons)
+    (total, (f1, f2, f3)), g = _value_and_grad(modes)(y, args)
+    return (float(total), float(f1), float(f2), float(f3)), g
+
+
 def clear_caches() -> None:
     """Forget the energy functions (and so the compiled solves keyed on them)."""
     energy_parts.cache_clear()
+    _value_and_grad.cache_clear()

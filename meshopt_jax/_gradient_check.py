@@ -28,9 +28,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _energies as energies, _fit as fit, _geometry as geometry, _sizing as sizing
+from . import _fit as fit, _sizing as sizing
 from ._polygons import curve_polygons
 from ._walker import NODE_CROSSING
+from ._energy import energy_and_gradient
 from ._mesh import Mesh
 
 __all__ = ["gradient_error", "gradient_errors_along", "f3_gradients"]
@@ -44,23 +45,6 @@ def _f3_grads():
         return fit.fit_energy(points, polygons), ge, gt
 
     return jax.jit(both)
-
-
-@functools.lru_cache(maxsize=4)
-def _f12_grad():
-    def g(points, triangles, grid, origin, spacing, scale):
-        def f12(p):
-            di, q = geometry.inscribed_diameter_and_ratio(p, triangles)
-            centre = geometry.centroids(geometry.corners(p, triangles))
-            scl = sizing.sample_scl(grid, origin, spacing, centre * scale) / scale
-            return energies.rms(di / scl - 1.0), energies.rms(1.0 - q)
-
-        (f1, f2), vjp = jax.vjp(f12, points)
-        (g1,) = vjp((jnp.ones_like(f1), jnp.zeros_like(f2)))
-        (g2,) = vjp((jnp.zeros_like(f1), jnp.ones_like(f2)))
-        return f1, f2, g1, g2
-
-    return jax.jit(g)
 
 
 def _points_triangles(mesh):
@@ -148,10 +132,9 @@ def gradient_error(
     if of == "total":
         w1, w2, w3 = (float(w) for w in weights)
         w3n = fit.normalised_weight(w3, f3, w3_offset)
-        grid, origin, spacing = size.jax_arrays()
-        _, _, g1, g2 = _f12_grad()(jnp.asarray(points / scale), jnp.asarray(triangles), grid, origin, spacing,
-                                   jnp.asarray(scale))
-        g12 = w1 * np.asarray(g1) + w2 * np.asarray(g2)
+        # The f1 + f2 part of the optimiser's own energy (no floor, no guard).
+        _, g12 = energy_and_gradient(points, triangles, size, scale=scale, weights=(w1, w2, 0.0))
+        g12 = np.asarray(g12)
         ge = g12 + w3n * ge
         gt = g12 + w3n * gt
     if fixed is not None:

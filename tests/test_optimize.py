@@ -359,3 +359,25 @@ def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
     kept = Mesh(snaps[0].points, snaps[0].triangles)
     q_kept = radius_ratios_host(kept.points, kept.triangles)[regions.inside_domain(kept, curves[0])]
     np.testing.assert_allclose(np.sort(radius_ratios_host(res.points, res.triangles)), np.sort(q_kept))
+
+
+def test_energy_and_gradient_match_the_thesis_hand_gradients(random_mesh):
+    """The optimiser's energy at a mesh (no floor) against the NumPy hand gradients of
+    eqs. 5-5 to 5-10 (reference.py), scl held per triangle as the thesis does."""
+    from meshopt_jax import _reference as reference
+    from meshopt_jax._energy import EnergyModes, energy_and_gradient
+
+    mesh = random_mesh(120, seed=2)
+    lo, hi = mesh.points.min(0), mesh.points.max(0)
+    xs, zs = np.linspace(lo[0] - 5, hi[0] + 5, 9), np.linspace(lo[1] - 5, hi[1] + 5, 7)
+    X, Z = np.meshgrid(xs, zs)
+    size = sizing.SizeField(20.0 + 0.05 * X + 0.03 * Z, (xs[1] - xs[0], zs[1] - zs[0]), (xs[0], zs[0]))
+    scale = 16.0
+    (total, f1, f2, f3), g = energy_and_gradient(mesh.points, mesh.triangles, size, scale=scale, weights=(1.0, 15.0, 0.0),
+                                                 modes=EnergyModes(size_gradient="thesis"))
+    y = mesh.points / scale
+    scl = size.sample(y[mesh.triangles].mean(axis=1) * scale) / scale
+    f_ref, g_ref = reference.f12_g12(y, mesh.triangles, scl, 1.0, 15.0)
+    assert f3 == 0.0
+    np.testing.assert_allclose(total, f_ref, rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(g), g_ref, rtol=1e-7, atol=1e-9 * np.abs(g_ref).max())
