@@ -15,6 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
+from ._errors import MeshoptError
+from ._grid import as_points, bilinear_host, check_grid, check_pair, first_index, grid_extent, require_x64
+
 __all__ = [
     "VelocityModel",
     "SizeField",
@@ -29,83 +32,6 @@ __all__ = [
 #: area of an equilateral triangle of inscribed diameter d is EQUILATERAL_AREA_FACTOR * d**2
 #: (edge a = sqrt(3) d, area = sqrt(3)/4 a^2 = 3 sqrt(3)/4 d^2).
 EQUILATERAL_AREA_FACTOR = 3.0 * math.sqrt(3.0) / 4.0
-
-
-# ----------------------------------------------------------------------------- helpers (host)
-
-
-def _first_index(mask: np.ndarray) -> tuple[int, ...]:
-    return tuple(int(i) for i in np.argwhere(mask)[0])
-
-
-def _check_pair(value, what: str, *, positive: bool) -> tuple[float, float]:
-    arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    if arr.shape != (2,):
-        raise ValueError(f"{what} must be two numbers, got {value!r}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} must be finite, got {value!r}")
-    if positive and np.any(arr <= 0):
-        raise ValueError(f"{what} must be > 0 in both directions, got {tuple(arr.tolist())}")
-    return (float(arr[0]), float(arr[1]))
-
-
-def _check_grid(values, what: str) -> np.ndarray:
-    """Copy to a read-only float64 (nz, nx) array, rejecting wrong rank and NaN/inf."""
-    arr = np.array(values, dtype=np.float64)  # a copy, so the caller's array stays theirs
-    if arr.ndim != 2:
-        raise ValueError(f"{what} must be a 2D array (nz, nx), got {arr.ndim} dimensions, shape {arr.shape}")
-    if arr.shape[0] < 2 or arr.shape[1] < 2:
-        raise ValueError(f"{what} needs at least 2 x 2 grid nodes, got shape {arr.shape}")
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        kind = "NaN" if np.isnan(arr).any() else "inf"
-        raise ValueError(
-            f"{what} has {int(bad.sum())} NaN/inf values ({kind} among them), "
-            f"first at (iz, ix) = {_first_index(bad)}"
-        )
-    arr.setflags(write=False)
-    return arr
-
-
-def _extent(shape, spacing, origin) -> tuple[float, float, float, float]:
-    nz, nx = shape
-    dx, dz = spacing
-    x0, z0 = origin
-    return (x0, x0 + (nx - 1) * dx, z0, z0 + (nz - 1) * dz)
-
-
-def _as_points(points, what: str = "points") -> np.ndarray:
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 2:
-        raise ValueError(f"{what} must have shape (n, 2), got {pts.shape}")
-    return pts
-
-
-def _bilinear_host(
-    values: Float[np.ndarray, "nz nx"], origin, spacing, points: Float[np.ndarray, "n 2"]
-) -> Float[np.ndarray, " n"]:
-    """Host bilinear interpolation, clamped (nearest value) outside the grid. NumPy."""
-    nz, nx = values.shape
-    fx = np.clip((points[:, 0] - origin[0]) / spacing[0], 0.0, nx - 1)
-    fz = np.clip((points[:, 1] - origin[1]) / spacing[1], 0.0, nz - 1)
-    ix = np.minimum(np.floor(fx).astype(np.int64), nx - 2)
-    iz = np.minimum(np.floor(fz).astype(np.int64), nz - 2)
-    tx = fx - ix
-    tz = fz - iz
-    return (
-        values[iz, ix] * (1 - tx) * (1 - tz)
-        + values[iz, ix + 1] * tx * (1 - tz)
-        + values[iz + 1, ix] * (1 - tx) * tz
-        + values[iz + 1, ix + 1] * tx * tz
-    )
-
-
-def _require_x64(where: str) -> None:
-    if not jax.config.jax_enable_x64:
-        raise ValueError(
-            f"{where} needs float64 in JAX; switch it on before creating arrays with "
-            "jax.config.update('jax_enable_x64', True) or the environment variable JAX_ENABLE_X64=1"
-        )
 
 
 # ----------------------------------------------------------------------------- velocity model
@@ -125,7 +51,7 @@ class VelocityModel:
     origin: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
-        vp = _check_grid(self.vp, "vp")
+        vp = check_grid(self.vp, "vp")
         bad = vp <= 0
         if bad.any():
             zeros = int((vp == 0).sum())
@@ -135,13 +61,13 @@ class VelocityModel:
                 if zeros
                 else ""
             )
-            raise ValueError(
+            raise MeshoptError(
                 f"vp must be > 0 m/s, but {int(bad.sum())} values are <= 0, first at (iz, ix) = "
-                f"{_first_index(bad)} with vp = {vp[bad][0]:g}{hint}"
+                f"{first_index(bad)} with vp = {vp[bad][0]:g}{hint}"
             )
         object.__setattr__(self, "vp", vp)
-        object.__setattr__(self, "spacing", _check_pair(self.spacing, "spacing (dx, dz)", positive=True))
-        object.__setattr__(self, "origin", _check_pair(self.origin, "origin (x0, z0)", positive=False))
+        object.__setattr__(self, "spacing", check_pair(self.spacing, "spacing (dx, dz)", positive=True))
+        object.__setattr__(self, "origin", check_pair(self.origin, "origin (x0, z0)", positive=False))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -150,11 +76,11 @@ class VelocityModel:
     @property
     def extent(self) -> tuple[float, float, float, float]:
         """(xmin, xmax, zmin, zmax) of the grid nodes."""
-        return _extent(self.vp.shape, self.spacing, self.origin)
+        return grid_extent(self.vp.shape, self.spacing, self.origin)
 
     def contains(self, points: Float[np.ndarray, "n 2"], tol: float | None = None) -> Bool[np.ndarray, " n"]:
         """Whether each point lies inside the extent, up to `tol` metres (default 1e-9 of the size). Host."""
-        pts = _as_points(points)
+        pts = as_points(points)
         xmin, xmax, zmin, zmax = self.extent
         if tol is None:
             tol = 1e-9 * max(xmax - xmin, zmax - zmin)
@@ -167,7 +93,7 @@ class VelocityModel:
 
     def sample(self, points: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, " n"]:
         """vp at points by bilinear interpolation, nearest value outside the grid. Host NumPy."""
-        return _bilinear_host(self.vp, self.origin, self.spacing, _as_points(points))
+        return bilinear_host(self.vp, self.origin, self.spacing, as_points(points))
 
     @classmethod
     def from_array(cls, vp, spacing, origin=(0.0, 0.0), water_velocity: float | None = None) -> VelocityModel:
@@ -175,7 +101,7 @@ class VelocityModel:
         arr = np.array(vp, dtype=np.float64)
         if water_velocity is not None:
             if not (np.isfinite(water_velocity) and water_velocity > 0):
-                raise ValueError(f"water_velocity must be a positive number of m/s, got {water_velocity!r}")
+                raise MeshoptError(f"water_velocity must be a positive number of m/s, got {water_velocity!r}")
             arr[arr == 0] = water_velocity
         return cls(arr, spacing, origin)
 
@@ -204,7 +130,7 @@ class VelocityModel:
         elif ext == ".npz":
             with np.load(path) as data:
                 if "vp" not in data:
-                    raise ValueError(f"{path}: a .npz velocity file needs a key 'vp', found {sorted(data.files)}")
+                    raise MeshoptError(f"{path}: a .npz velocity file needs a key 'vp', found {sorted(data.files)}")
                 vp = data["vp"]
                 if spacing is None and "spacing" in data:
                     spacing = tuple(data["spacing"].tolist())
@@ -220,9 +146,9 @@ class VelocityModel:
             with segyio.open(path, "r", ignore_geometry=True) as f:
                 vp = segyio.tools.collect(f.trace[:]).T  # (nsamples=nz, ntraces=nx)
         else:
-            raise ValueError(f"{path}: unknown velocity file type {ext!r}; use .npy, .npz, .segy or .sgy")
+            raise MeshoptError(f"{path}: unknown velocity file type {ext!r}; use .npy, .npz, .segy or .sgy")
         if spacing is None:
-            raise ValueError(f"{path}: give spacing=(dx, dz) in metres; the file does not store it")
+            raise MeshoptError(f"{path}: give spacing=(dx, dz) in metres; the file does not store it")
         vp = np.asarray(vp, dtype=np.float64)
         if transpose:
             vp = vp.T
@@ -241,28 +167,28 @@ class SizeField:
     origin: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
-        values = _check_grid(self.values, "size field values")
+        values = check_grid(self.values, "size field values")
         bad = values <= 0
         if bad.any():
-            raise ValueError(
-                f"size field values must be > 0 m, {int(bad.sum())} are not, first at (iz, ix) = {_first_index(bad)}"
+            raise MeshoptError(
+                f"size field values must be > 0 m, {int(bad.sum())} are not, first at (iz, ix) = {first_index(bad)}"
             )
         object.__setattr__(self, "values", values)
-        object.__setattr__(self, "spacing", _check_pair(self.spacing, "spacing (dx, dz)", positive=True))
-        object.__setattr__(self, "origin", _check_pair(self.origin, "origin (x0, z0)", positive=False))
+        object.__setattr__(self, "spacing", check_pair(self.spacing, "spacing (dx, dz)", positive=True))
+        object.__setattr__(self, "origin", check_pair(self.origin, "origin (x0, z0)", positive=False))
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
         """(xmin, xmax, zmin, zmax) of the grid nodes."""
-        return _extent(self.values.shape, self.spacing, self.origin)
+        return grid_extent(self.values.shape, self.spacing, self.origin)
 
     def sample(self, points: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, " n"]:
         """scl at points, bilinear; outside the grid the nearest value (the thesis's extension). Host NumPy."""
-        return _bilinear_host(self.values, self.origin, self.spacing, _as_points(points))
+        return bilinear_host(self.values, self.origin, self.spacing, as_points(points))
 
     def jax_arrays(self) -> tuple[Float[Array, "nz nx"], Float[Array, "2"], Float[Array, "2"]]:
         """(values, origin, spacing) as float64 JAX arrays, the arguments of `sample_scl`."""
-        _require_x64("SizeField.jax_arrays")
+        require_x64("SizeField.jax_arrays")
         return (
             jnp.asarray(self.values, dtype=jnp.float64),
             jnp.asarray(self.origin, dtype=jnp.float64),
@@ -287,7 +213,7 @@ def sample_scl(
     if size_gradient == "thesis":
         points = jax.lax.stop_gradient(points)
     elif size_gradient != "exact":
-        raise ValueError(f"size_gradient must be 'exact' or 'thesis', got {size_gradient!r}")
+        raise MeshoptError(f"size_gradient must be 'exact' or 'thesis', got {size_gradient!r}")
     nz, nx = values.shape
     fx = jnp.clip((points[:, 0] - origin[0]) / spacing[0], 0.0, nx - 1.0)
     fz = jnp.clip((points[:, 1] - origin[1]) / spacing[1], 0.0, nz - 1.0)
@@ -319,7 +245,7 @@ def limit_gradation(
     bound is returned unchanged.
     """
     if not (np.isfinite(grade) and grade > 0):
-        raise ValueError(f"grade must be a positive number (size growth per metre), got {grade!r}")
+        raise MeshoptError(f"grade must be a positive number (size growth per metre), got {grade!r}")
     h = np.array(values, dtype=np.float64)
     dx, dz = spacing
     nz, nx = h.shape
@@ -376,27 +302,27 @@ def size_field(
     |grad scl| <= grade (dimensionless, metres of size per metre), see `limit_gradation`.
     """
     if not isinstance(model, VelocityModel):
-        raise ValueError(f"model must be a VelocityModel, got {type(model).__name__}")
+        raise MeshoptError(f"model must be a VelocityModel, got {type(model).__name__}")
     wave = frequency is not None or per_wavelength is not None
     if (scaleref is not None) == wave:
-        raise ValueError(
+        raise MeshoptError(
             "give exactly one size rule: scaleref=... (eq. 5-1) or frequency=... with per_wavelength=..."
         )
     if scaleref is not None:
         if not (np.isfinite(scaleref) and scaleref > 0):
-            raise ValueError(f"scaleref must be a positive number of metres, got {scaleref!r}")
+            raise MeshoptError(f"scaleref must be a positive number of metres, got {scaleref!r}")
         scl = scaleref * model.vp / 1500.0
     else:
         if frequency is None or per_wavelength is None:
-            raise ValueError("the wavelength rule needs both frequency and per_wavelength")
+            raise MeshoptError("the wavelength rule needs both frequency and per_wavelength")
         if not (np.isfinite(frequency) and frequency > 0):
-            raise ValueError(f"frequency must be a positive number of Hz, got {frequency!r}")
+            raise MeshoptError(f"frequency must be a positive number of Hz, got {frequency!r}")
         if not (np.isfinite(per_wavelength) and per_wavelength > 0):
-            raise ValueError(f"per_wavelength must be a positive number, got {per_wavelength!r}")
+            raise MeshoptError(f"per_wavelength must be a positive number, got {per_wavelength!r}")
         scl = model.vp / (math.sqrt(3.0) * frequency * per_wavelength)
 
     if not (np.isfinite(padding) and padding >= 0):
-        raise ValueError(f"padding must be a non-negative number of metres, got {padding!r}")
+        raise MeshoptError(f"padding must be a non-negative number of metres, got {padding!r}")
     dx, dz = model.spacing
     px, pz = int(math.ceil(padding / dx - 1e-9)), int(math.ceil(padding / dz - 1e-9))
     scl = np.pad(scl, ((pz, pz), (px, px)), mode="edge")
@@ -404,9 +330,9 @@ def size_field(
 
     for name, val in (("hmin", hmin), ("hmax", hmax)):
         if val is not None and not (np.isfinite(val) and val > 0):
-            raise ValueError(f"{name} must be a positive number of metres, got {val!r}")
+            raise MeshoptError(f"{name} must be a positive number of metres, got {val!r}")
     if hmin is not None and hmax is not None and hmin > hmax:
-        raise ValueError(f"hmin ({hmin}) is larger than hmax ({hmax})")
+        raise MeshoptError(f"hmin ({hmin}) is larger than hmax ({hmax})")
     if hmin is not None or hmax is not None:
         scl = np.clip(scl, hmin, hmax)
     if grade is not None:
@@ -436,13 +362,13 @@ def expected_triangles(field: SizeField, polygon: Float[np.ndarray, "k 2"] | Non
         xmin, xmax, zmin, zmax = field.extent
         poly = None
     else:
-        poly = _as_points(polygon, "polygon")
+        poly = as_points(polygon, "polygon")
         if len(poly) > 1 and np.array_equal(poly[0], poly[-1]):
             poly = poly[:-1]
         if len(poly) < 3:
-            raise ValueError(f"polygon needs at least 3 points, got {len(poly)}")
+            raise MeshoptError(f"polygon needs at least 3 points, got {len(poly)}")
         if not np.all(np.isfinite(poly)):
-            raise ValueError("polygon has NaN or inf coordinates")
+            raise MeshoptError("polygon has NaN or inf coordinates")
         xmin, zmin = poly.min(axis=0)
         xmax, zmax = poly.max(axis=0)
     dx, dz = field.spacing
@@ -460,12 +386,13 @@ def expected_triangles(field: SizeField, polygon: Float[np.ndarray, "k 2"] | Non
 
 
 def check_triangle_count(expected: float, limit: float = 2e6, allow_large: bool = False) -> None:
-    """Raise ValueError if about `expected` triangles exceed `limit`, unless `allow_large`. Host."""
+    """Raise MeshoptError if about `expected` triangles exceed `limit`, unless `allow_large`. Host."""
     if not np.isfinite(expected) or expected < 0:
-        raise ValueError(f"expected triangle count must be a finite non-negative number, got {expected!r}")
+        raise MeshoptError(f"expected triangle count must be a finite non-negative number, got {expected!r}")
     if expected > limit and not allow_large:
-        raise ValueError(
+        raise MeshoptError(
             f"the size field asks for about {expected:,.0f} triangles, more than the limit of {limit:,.0f}; "
-            "raise scaleref (or hmin) for a coarser mesh, or pass allow_large=True (or a larger limit) "
+            "raise scaleref (or hmin) for a coarser mesh, or pass allow_large=True (or a larger limit, "
+            "InitialMeshOptions(max_triangles=...)) "
             "if you mean it"
         )
