@@ -19,6 +19,7 @@ import scipy
 from benchmarks._common import machine, write_section
 from meshopt_jax import examples
 from meshopt_jax._initial import initial_mesh
+from meshopt_jax._options import InitialMeshOptions
 from meshopt_jax._sizing import expected_triangles, size_field
 
 TITLE = "Initial mesh"
@@ -59,7 +60,8 @@ def run(targets):
         s = scaleref_for(ex, target)
         field, expected = box_of(ex, s)
         t0 = time.perf_counter()
-        mesh = initial_mesh(ex.model, ex.curves, scaleref=s, allow_large=True)
+        # on_curves=False: the figures in the README were measured on the thesis's start
+        mesh = initial_mesh(ex.model, ex.curves, scaleref=s, options=InitialMeshOptions(on_curves=False, allow_large=True))
         dt = time.perf_counter() - t0
         q, r = quality(mesh, field)
         row = dict(

@@ -32,6 +32,7 @@ from benchmarks._common import HERE, machine, write_section  # noqa: E402
 from meshopt_jax import examples, geometry  # noqa: E402
 from meshopt_jax._energies import rms  # noqa: E402
 from meshopt_jax._initial import initial_mesh  # noqa: E402
+from meshopt_jax._options import InitialMeshOptions  # noqa: E402
 from meshopt_jax._sizing import size_field  # noqa: E402
 
 RTOL, ATOL = 1e-8, 1e-5  # the optimiser's defaults (solvers.SolverOptions)
@@ -52,7 +53,7 @@ def problem(model: str, scaleref: float | None):
     ex = examples.load(model)
     s = scaleref or ex.scaleref
     field = size_field(ex.model, scaleref=s)
-    mesh = initial_mesh(ex.model, ex.curves, size=field)
+    mesh = initial_mesh(ex.model, ex.curves, size=field, options=InitialMeshOptions(on_curves=False))
     scale = float(np.median(field.sample(mesh.points)))
     c = mesh.points[mesh.triangles].mean(axis=1)
     x0 = jnp.asarray(mesh.points / scale)

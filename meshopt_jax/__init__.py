@@ -83,6 +83,7 @@ __all__ = [
     "read_mesh",
     "sample_scl",
     "shape_energy",
+    "size_adapted_mesh",
     "size_energy",
     "size_field",
     "size_shape_energy",

@@ -8,11 +8,25 @@ on the whole curve or on an arc-length section of it.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
+from typing import NamedTuple
 
 import numpy as np
-from jaxtyping import Float
+from jaxtyping import Float, Int
 
-__all__ = ["Curve"]
+from ._errors import MeshoptError
+
+__all__ = [
+    "Curve",
+    "Projection",
+    "as_curves",
+    "closest_on_polyline",
+    "domain_curve",
+    "intersections",
+    "junctions",
+    "key_points",
+    "project_on_polyline",
+]
 
 
 def _arc_length(points: np.ndarray, closed: bool) -> np.ndarray:
@@ -92,32 +106,32 @@ class Curve:
 
     def __post_init__(self):
         pts = np.array(self.points, dtype=np.float64)
-        label = self._label()
+        label = self._what()
         if pts.ndim != 2 or pts.shape[1] != 2:
-            raise ValueError(f"{label}: points must have shape (k, 2), got {pts.shape}")
+            raise MeshoptError(f"{label}: points must have shape (k, 2), got {pts.shape}")
         need = 3 if self.closed else 2
         if len(pts) < need:
             kind = "a closed" if self.closed else "an open"
-            raise ValueError(f"{label}: {kind} curve needs at least {need} points, got {len(pts)}")
+            raise MeshoptError(f"{label}: {kind} curve needs at least {need} points, got {len(pts)}")
         bad = ~np.all(np.isfinite(pts), axis=1)
         if bad.any():
             i = int(np.argmax(bad))
-            raise ValueError(f"{label}: {int(bad.sum())} points have NaN/inf coordinates, first is point {i}")
+            raise MeshoptError(f"{label}: {int(bad.sum())} points have NaN/inf coordinates, first is point {i}")
         same = np.all(np.diff(pts, axis=0) == 0, axis=1)
         if same.any():
             i = int(np.argmax(same))
-            raise ValueError(
+            raise MeshoptError(
                 f"{label}: points {i} and {i + 1} are the same, {tuple(pts[i].tolist())}; drop the repeat"
             )
         if self.closed:
             if np.array_equal(pts[0], pts[-1]):
-                raise ValueError(
+                raise MeshoptError(
                     f"{label}: a closed curve must not repeat its first point at the end; drop the last point"
                 )
             hit = _crossing_pair(pts)
             if hit is not None:
                 i, j = hit
-                raise ValueError(
+                raise MeshoptError(
                     f"{label}: the closed curve crosses itself: segment {i} "
                     f"(points {i}-{(i + 1) % len(pts)}) meets segment {j} (points {j}-{(j + 1) % len(pts)}) "
                     f"near {tuple(np.round(pts[j], 6).tolist())}"
@@ -126,42 +140,57 @@ class Curve:
         object.__setattr__(self, "points", pts)
         object.__setattr__(self, "closed", bool(self.closed))
 
-    def _label(self) -> str:
+    def _what(self) -> str:
         return f"curve {self.name!r}" if self.name is not None else "curve"
 
     def _with(self, points) -> Curve:
         return Curve(points, self.closed, self.name)
 
-    def _loop(self) -> np.ndarray:
-        """The vertices with the first one repeated at the end for a closed curve."""
+    def loop_points(self) -> Float[np.ndarray, "l 2"]:
+        """The polyline as a path: the vertices, with the first one repeated at the end
+        for a closed curve (l = k + 1 closed, l = k open)."""
         return np.vstack([self.points, self.points[:1]]) if self.closed else self.points
+
+    def label(self, k: int) -> str:
+        """The curve's key in chains and result dicts: its name, or ``curve_{k}`` for the
+        k-th curve given without one."""
+        return self.name or f"curve_{k}"
+
+    def arc_lengths(self) -> Float[np.ndarray, " l"]:
+        """Arc length (metres) at each point of `loop_points`, from 0 at the first."""
+        return _arc_length(self.loop_points(), self.closed)
+
+    def project(self, points: Float[np.ndarray, "n 2"]) -> Projection:
+        """The closest points of the polyline (closing segment included) to ``points``,
+        with their distances and arc-length positions (host; see `Projection`)."""
+        return project_on_polyline(np.asarray(points, dtype=np.float64), self.loop_points())
 
     @property
     def length(self) -> float:
         """Total arc length in metres (with the closing segment of a closed curve)."""
-        return float(np.sum(np.linalg.norm(np.diff(self._loop(), axis=0), axis=1)))
+        return float(np.sum(np.linalg.norm(np.diff(self.loop_points(), axis=0), axis=1)))
 
     @property
     def signed_area(self) -> float:
         """Shoelace area in (x, z) of a closed curve; > 0 counterclockwise in x-right, z-up axes."""
         if not self.closed:
-            raise ValueError(f"{self._label()}: an open curve has no area")
+            raise MeshoptError(f"{self._what()}: an open curve has no area")
         x, z = self.points[:, 0], self.points[:, 1]
         return float(0.5 * np.sum(x * np.roll(z, -1) - np.roll(x, -1) * z))
 
     def segments(self) -> Float[np.ndarray, "m 2 2"]:
         """Segments as (start, end) pairs: k of them for a closed curve, k - 1 for an open one."""
-        loop = self._loop()
+        loop = self.loop_points()
         return np.stack([loop[:-1], loop[1:]], axis=1)
 
     def check_inside(self, model) -> None:
-        """Raise ValueError if any point lies outside the velocity model's extent."""
+        """Raise MeshoptError if any point lies outside the velocity model's extent."""
         out = ~model.contains(self.points)
         if out.any():
             i = int(np.argmax(out))
             xmin, xmax, zmin, zmax = model.extent
-            raise ValueError(
-                f"{self._label()}: {int(out.sum())} points lie outside the velocity model "
+            raise MeshoptError(
+                f"{self._what()}: {int(out.sum())} points lie outside the velocity model "
                 f"(x in [{xmin:g}, {xmax:g}], z in [{zmin:g}, {zmax:g}]), first is point {i} "
                 f"at (x, z) = ({self.points[i, 0]:g}, {self.points[i, 1]:g})"
             )
@@ -190,8 +219,8 @@ class Curve:
         equal segments (at least one).
         """
         if not (np.isfinite(spacing) and spacing > 0):
-            raise ValueError(f"{self._label()}: resample spacing must be a positive number of metres, got {spacing!r}")
-        loop = self._loop()
+            raise MeshoptError(f"{self._what()}: resample spacing must be a positive number of metres, got {spacing!r}")
+        loop = self.loop_points()
         s = _arc_length(loop, self.closed)
         keep = list(self.corners(corner_angle)) if corner_angle is not None else []
         if self.closed:
@@ -223,11 +252,11 @@ class Curve:
             return np.ones(len(s), dtype=bool)
         s0, s1 = section
         if not (s0 < s1):
-            raise ValueError(f"{self._label()}: section must be an arc-length interval (start, end) with start < end, got {section!r}")
+            raise MeshoptError(f"{self._what()}: section must be an arc-length interval (start, end) with start < end, got {section!r}")
         mask = (s >= s0) & (s <= s1)
         if not mask.any():
-            raise ValueError(
-                f"{self._label()}: section {section!r} holds no vertex (arc length runs from 0 to {s[-1]:g} m)"
+            raise MeshoptError(
+                f"{self._what()}: section {section!r} holds no vertex (arc length runs from 0 to {s[-1]:g} m)"
             )
         return mask
 
@@ -246,7 +275,7 @@ class Curve:
         (chapter 6); the ends of an open curve stay fixed.
         """
         if int(span) != span or span < 1:
-            raise ValueError(f"{self._label()}: span must be a positive integer, got {span!r}")
+            raise MeshoptError(f"{self._what()}: span must be a positive integer, got {span!r}")
         return self._apply(_moving_average(self.points, int(span), self.closed), section)
 
     def smooth_gaussian(self, length: float, section: tuple[float, float] | None = None) -> Curve:
@@ -259,10 +288,10 @@ class Curve:
         `smooth_moving_average`.
         """
         if not (np.isfinite(length) and length > 0):
-            raise ValueError(f"{self._label()}: smoothing length must be a positive number of metres, got {length!r}")
+            raise MeshoptError(f"{self._what()}: smoothing length must be a positive number of metres, got {length!r}")
         p = self.points
         if self.closed:
-            loop = self._loop()
+            loop = self.loop_points()
             s = _arc_length(loop, False)
             L = s[-1]
             seg = np.diff(s)
@@ -291,3 +320,122 @@ class Curve:
         k = np.exp(-0.5 * (d / length) ** 2) * ext_w[None, :]
         smoothed = (k @ ext_p) / np.sum(k, axis=1)[:, None]
         return self._apply(smoothed, section)
+
+
+# ----------------------------------------------------------------------------- projection
+
+
+class Projection(NamedTuple):
+    """Closest points of a polyline to n query points (host)."""
+
+    points: Float[np.ndarray, "n 2"]  # the closest points
+    distance: Float[np.ndarray, " n"]
+    segment: Int[np.ndarray, " n"]  # the polyline segment each lies on
+    t: Float[np.ndarray, " n"]  # in [0, 1] along that segment
+    arc: Float[np.ndarray, " n"]  # arc-length position along the polyline, metres
+
+
+def project_on_polyline(points: Float[np.ndarray, "n 2"], poly: Float[np.ndarray, "l 2"]) -> Projection:
+    """Closest points on the polyline ``poly`` (a path, `Curve.loop_points`) to ``points``.
+
+    Vectorised over all point-segment pairs in blocks of 2048 points (curves have at most
+    a few thousand segments), so memory stays bounded.
+    """
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    ll = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+    best = np.empty_like(points)
+    dist = np.full(len(points), np.inf)
+    seg = np.zeros(len(points), np.int64)
+    tt = np.zeros(len(points))
+    for s in range(0, len(points), 2048):
+        p = points[s : s + 2048, None, :]
+        t = np.clip(np.sum((p - a) * ab, axis=2) / ll, 0.0, 1.0)
+        c = a + t[..., None] * ab
+        d = np.linalg.norm(p - c, axis=2)
+        k = np.argmin(d, axis=1)
+        rows = np.arange(len(k))
+        best[s : s + 2048] = c[rows, k]
+        dist[s : s + 2048] = d[rows, k]
+        seg[s : s + 2048] = k
+        tt[s : s + 2048] = t[rows, k]
+    arc = _arc_length(poly, False)
+    return Projection(best, dist, seg, tt, arc[seg] + tt * (arc[seg + 1] - arc[seg]))
+
+
+def closest_on_polyline(
+    points: Float[np.ndarray, "n 2"], poly: Float[np.ndarray, "l 2"]
+) -> tuple[Float[np.ndarray, "n 2"], Float[np.ndarray, " n"]]:
+    """Closest points on a polyline to ``points`` and their distances (host)."""
+    proj = project_on_polyline(points, poly)
+    return proj.points, proj.distance
+
+
+# ----------------------------------------------------------------------------- sets of curves
+
+
+def as_curves(curves: Curve | Iterable[Curve]) -> tuple[Curve, ...]:
+    """A `Curve` or a sequence of them as a tuple, each checked to be a `Curve`."""
+    if isinstance(curves, Curve):
+        curves = (curves,)
+    curves = tuple(curves)
+    for c in curves:
+        if not isinstance(c, Curve):
+            raise MeshoptError(f"curves must be Curve objects, got {type(c).__name__}")
+    return curves
+
+
+def domain_curve(curves: Curve | Iterable[Curve]) -> Curve:
+    """The domain among the curves: the first closed one (thesis 5-1, the curve the
+    result is trimmed to, figure 5-9)."""
+    curves = as_curves(curves)
+    for c in curves:
+        if c.closed:
+            return c
+    raise MeshoptError(
+        f"no closed domain curve among the {len(curves)} curves given; the first closed curve "
+        "(Curve(points, closed=True)) bounds the domain the mesh must cover: add one to curves"
+    )
+
+
+def intersections(
+    p: Float[np.ndarray, "k 2"], q: Float[np.ndarray, "l 2"], tol: float = 1e-9
+) -> Float[np.ndarray, "h 2"]:
+    """Where the polylines (paths) p and q meet or cross, once per segment pair (host).
+
+    Touching within ``tol`` (in segment parameter) counts; parallel segments never do.
+    """
+    a, b = p[:-1, None, :], p[1:, None, :]
+    c, d = q[None, :-1, :], q[None, 1:, :]
+    r, s = b - a, d - c
+    den = r[..., 0] * s[..., 1] - r[..., 1] * s[..., 0]
+    qa = c - a
+    ok = np.abs(den) > 0
+    safe = np.where(ok, den, 1.0)  # parallel segments never count as crossing
+    t = (qa[..., 0] * s[..., 1] - qa[..., 1] * s[..., 0]) / safe
+    u = (qa[..., 0] * r[..., 1] - qa[..., 1] * r[..., 0]) / safe
+    hit = ok & (t >= -tol) & (t <= 1 + tol) & (u >= -tol) & (u <= 1 + tol)
+    pts = (a + t[..., None] * r)[hit]
+    return pts.reshape(-1, 2)
+
+
+def junctions(curves: tuple[Curve, ...] | list[Curve], i: int) -> Float[np.ndarray, "h 2"]:
+    """Where the other curves cross or end on curve ``i`` (host)."""
+    mine = curves[i].loop_points()
+    out = [intersections(mine, c.loop_points()) for j, c in enumerate(curves) if j != i]
+    return np.vstack(out) if out else np.zeros((0, 2))
+
+
+def key_points(curves: tuple[Curve, ...] | list[Curve], angle: float = 30.0) -> Float[np.ndarray, "h 2"]:
+    """The points a mesh vertex should sit on exactly (host): the curves' corners (turns
+    above ``angle`` degrees), the points where two curves meet or cross, and the ends of
+    open curves. Repeats are kept (a corner that is also a junction appears twice)."""
+    keys = [c.points[c.corners(angle)] for c in curves if len(c.points) > 2]
+    for i in range(len(curves)):
+        for j in range(i + 1, len(curves)):
+            keys.append(intersections(curves[i].loop_points(), curves[j].loop_points()))
+    for c in curves:
+        if not c.closed:
+            keys.append(c.points[[0, -1]])
+    keys = [k.reshape(-1, 2) for k in keys if len(k)]
+    return np.vstack(keys) if keys else np.zeros((0, 2))

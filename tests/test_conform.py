@@ -1,5 +1,6 @@
+"""Tests for the conforming step (meshopt_jax/_conform.py): chains, snapping, sliding."""
+
 import numpy as np
-import pytest
 from scipy.spatial import Delaunay
 
 from meshopt_jax import _conform as conform
@@ -21,39 +22,6 @@ def test_clean_path_removes_repeats_and_backsteps():
     assert conform._clean_path(np.array([1, 2, 3]), closed=True).tolist() == [1, 2, 3, 1]
 
 
-def test_closest_on_polyline_by_hand():
-    poly = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
-    pts = np.array([[5.0, 3.0], [12.0, 5.0], [-2.0, -1.0]])
-    c, d = conform.closest_on_polyline(pts, poly)
-    np.testing.assert_allclose(c, [[5, 0], [10, 5], [0, 0]])
-    np.testing.assert_allclose(d, [3, 2, np.sqrt(5)])
-
-
-def test_trim_keeps_the_triangles_inside_the_domain():
-    mesh = _grid_mesh()
-    domain = Curve(np.array([[20.0, 20.0], [80.0, 20.0], [80.0, 80.0], [20.0, 80.0]]), closed=True)
-    trimmed, kept, vmap = conform.trim(mesh, domain)
-    # The square [20, 80]^2 holds 6 x 6 grid cells of 2 triangles each.
-    assert trimmed.n_triangles == 72
-    assert trimmed.n_points == 49
-    np.testing.assert_allclose(signed_areas_host(trimmed.points, trimmed.triangles).sum(), 3600.0)
-    assert (vmap[np.unique(mesh.triangles[kept])] >= 0).all()
-    with pytest.raises(ValueError, match="no triangle lies inside"):
-        conform.trim(mesh, Curve(np.array([[500.0, 500], [600, 500], [600, 600]]), closed=True, name="far"))
-
-
-def test_layers_are_cut_by_a_chain_and_numbered_top_down():
-    mesh = _grid_mesh()
-    # The grid row at z = 40 as a chain of vertices.
-    row = np.flatnonzero(np.isclose(mesh.points[:, 1], 40.0))
-    row = row[np.argsort(mesh.points[row, 0])]
-    lab = conform.layers(mesh, {"h": row})
-    zc = mesh.points[mesh.triangles, 1].mean(1)
-    assert set(lab.tolist()) == {0, 1}
-    assert (lab[zc < 40] == 0).all() and (lab[zc > 40] == 1).all()
-    assert (conform.layers(mesh, {}) == 0).all()
-
-
 def test_snap_moves_chain_vertices_onto_the_curve_without_inverting():
     mesh = _grid_mesh(jitter=3.0, seed=1)
     curve = Curve(np.c_[np.linspace(0, 100, 50), 43.0 + 2.0 * np.sin(np.linspace(0, 6, 50))], name="h")
@@ -65,7 +33,7 @@ def test_snap_moves_chain_vertices_onto_the_curve_without_inverting():
         cols.append(col[np.argmin(np.abs(mesh.points[col, 1] - zc))])
     chain = np.array(cols)
     pts, snapped, at_key = conform.snap_to_curves(mesh, [curve], {"h": chain})
-    _, d = conform.closest_on_polyline(pts[chain[snapped[chain]]], curve.points)
+    d = curve.project(pts[chain[snapped[chain]]]).distance
     assert snapped[chain].mean() > 0.8
     assert d.max() < 1e-9
     assert (signed_areas_host(pts, mesh.triangles) > 0).all()
@@ -109,5 +77,5 @@ def test_chain_follows_a_curve_across_triangles_through_adjacent_vertices():
     # The chain runs left to right and stays within one cell of the curve.
     x = mesh.points[chain, 0]
     assert x[0] == 0.0 and x[-1] == 100.0
-    _, d = conform.closest_on_polyline(mesh.points[chain], curve.points)
+    d = curve.project(mesh.points[chain]).distance
     assert d.max() < 10.0

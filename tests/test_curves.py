@@ -1,7 +1,16 @@
 import numpy as np
 import pytest
 
-from meshopt_jax._curves import Curve
+from meshopt_jax._curves import (
+    Curve,
+    as_curves,
+    closest_on_polyline,
+    domain_curve,
+    intersections,
+    junctions,
+    key_points,
+)
+from meshopt_jax._errors import MeshoptError
 from meshopt_jax._sizing import VelocityModel
 
 SQUARE = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
@@ -141,3 +150,72 @@ def test_smoothing_errors():
         c.smooth_moving_average(0)
     with pytest.raises(ValueError, match="smoothing length must be a positive"):
         c.smooth_gaussian(-1.0)
+
+
+def test_closest_on_polyline_by_hand():
+    poly = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    pts = np.array([[5.0, 3.0], [12.0, 5.0], [-2.0, -1.0]])
+    c, d = closest_on_polyline(pts, poly)
+    np.testing.assert_allclose(c, [[5, 0], [10, 5], [0, 0]])
+    np.testing.assert_allclose(d, [3, 2, np.sqrt(5)])
+    # The same through the curve, with the segment, its parameter and the arc position.
+    proj = Curve(poly).project(pts)
+    np.testing.assert_array_equal(proj.points, c)
+    np.testing.assert_array_equal(proj.distance, d)
+    assert proj.segment.tolist() == [0, 1, 0]
+    np.testing.assert_allclose(proj.t, [0.5, 0.5, 0.0])
+    np.testing.assert_allclose(proj.arc, [5.0, 15.0, 0.0])
+
+
+def test_loop_points_label_and_projection_of_a_closed_curve():
+    c = Curve(SQUARE, closed=True)
+    loop = c.loop_points()
+    assert loop.shape == (5, 2)
+    np.testing.assert_array_equal(loop[-1], loop[0])
+    np.testing.assert_array_equal(Curve(SQUARE).loop_points(), SQUARE)
+    np.testing.assert_array_equal(c.arc_lengths(), [0.0, 10.0, 20.0, 30.0, 40.0])
+    assert c.label(3) == "curve_3" and Curve(SQUARE, name="top").label(3) == "top"
+    # The closing segment counts: (-1, 5) is 1 m from the left side, at arc length 35.
+    proj = c.project(np.array([[-1.0, 5.0]]))
+    np.testing.assert_allclose(proj.points, [[0.0, 5.0]])
+    np.testing.assert_allclose(proj.distance, [1.0])
+    assert proj.segment.tolist() == [3]
+    np.testing.assert_allclose(proj.arc, [35.0])
+
+
+def test_intersections_junctions_and_key_points():
+    box = Curve(SQUARE, closed=True, name="box")
+    horizon = Curve(np.array([[0.0, 4.0], [10.0, 6.0]]), name="h")
+    fault = Curve(np.array([[5.0, 0.0], [5.0, 10.0]]), name="f")
+    hit = intersections(horizon.loop_points(), fault.loop_points())
+    np.testing.assert_allclose(hit, [[5.0, 5.0]])
+    assert intersections(SQUARE[:2], SQUARE[:2] + [0.0, 1.0]).shape == (0, 2)  # parallel
+    curves = [box, horizon, fault]
+    # The horizon ends on the box's left and right sides and crosses the fault.
+    np.testing.assert_allclose(np.sort(junctions(curves, 1), axis=0), [[0.0, 4.0], [5.0, 5.0], [10.0, 6.0]])
+    assert junctions([horizon], 0).shape == (0, 2)
+    keys = {tuple(np.round(k, 9)) for k in key_points(curves).tolist()}
+    corners = {tuple(p) for p in SQUARE.tolist()}
+    assert keys == corners | {(0.0, 4.0), (10.0, 6.0), (5.0, 0.0), (5.0, 10.0), (5.0, 5.0)}
+    assert key_points([]).shape == (0, 2)
+
+
+def test_domain_curve_is_the_first_closed_one():
+    box = Curve(SQUARE, closed=True, name="box")
+    inner = Curve(SQUARE / 2 + 2, closed=True, name="inner")
+    horizon = Curve(np.array([[0.0, 4.0], [10.0, 6.0]]), name="h")
+    assert domain_curve([horizon, box, inner]) is box
+    assert domain_curve(box) is box
+    assert as_curves(box) == (box,)
+    with pytest.raises(MeshoptError, match="no closed domain curve among the 1 curves"):
+        domain_curve([horizon])
+    with pytest.raises(MeshoptError, match="curves must be Curve objects, got ndarray"):
+        domain_curve([box, SQUARE])
+
+
+def test_validation_errors_are_meshopt_errors():
+    with pytest.raises(MeshoptError, match="at least 3 points"):
+        Curve(SQUARE[:2], closed=True)
+    with pytest.raises(MeshoptError, match="resample spacing"):
+        Curve(SQUARE).resample(0.0)
+

@@ -1,4 +1,8 @@
-"""Tests for the initial size-adapted mesh (meshopt_jax/initial.py)."""
+"""Tests for the initial size-adapted mesh (meshopt_jax/_initial.py, _seeding.py).
+
+``OFF`` is the thesis's start (no vertices seeded on the curves), which most tests here
+check; `initial_mesh`'s default, like the main job's, seeds them.
+"""
 
 import logging
 
@@ -8,8 +12,12 @@ import pytest
 from meshopt_jax import examples, _geometry as geometry
 from meshopt_jax._curves import Curve
 from meshopt_jax._initial import initial_mesh, size_adapted_mesh
-from meshopt_jax._mesh import Mesh
+from meshopt_jax._errors import MeshoptError
+from meshopt_jax._mesh import Mesh, signed_areas_host
+from meshopt_jax._options import InitialMeshOptions
 from meshopt_jax._sizing import VelocityModel, expected_triangles, size_field
+
+OFF = InitialMeshOptions(on_curves=False)
 
 
 def host_quality(points, triangles, scl_fn):
@@ -29,7 +37,9 @@ def box_polygon(box):
 @pytest.fixture(scope="module", params=examples.names())
 def built(request):
     ex = examples.load(request.param)
-    mesh = initial_mesh(ex.model, ex.curves, scaleref=ex.scaleref, padding=ex.padding)
+    mesh = initial_mesh(
+        ex.model, ex.curves, scaleref=ex.scaleref, options=InitialMeshOptions(padding=ex.padding, on_curves=False)
+    )
     return ex, mesh
 
 
@@ -51,8 +61,11 @@ def test_covers_padded_box_and_fixes_its_sides(built):
     xmin, xmax, zmin, zmax = ex.box
     p = mesh.points
     np.testing.assert_allclose([p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max()], ex.box, atol=1e-9)
-    area = np.abs(Mesh(p, mesh.triangles).points[mesh.triangles]).shape  # Mesh() re-validates
-    assert area == (len(mesh.triangles), 3, 2)
+    # Every triangle counter-clockwise with a positive area: Mesh() re-validates (indices,
+    # repeats, zero areas) and with orient=True would flip any clockwise one.
+    assert (signed_areas_host(p, mesh.triangles) > 0).all()
+    np.testing.assert_array_equal(Mesh(p, mesh.triangles, orient=True).triangles, mesh.triangles)
+    assert len(np.unique(mesh.triangles)) == len(p)  # every vertex used
     s, _, _ = host_quality(p, mesh.triangles, lambda x: np.ones(len(x)))
     np.testing.assert_allclose(s.sum(), (xmax - xmin) * (zmax - zmin), rtol=1e-9)
     assert mesh.fixed is not None
@@ -65,9 +78,9 @@ def test_covers_padded_box_and_fixes_its_sides(built):
 
 def test_deterministic_for_a_seed():
     ex = examples.load("model1")
-    a = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref, seed=3)
-    b = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref, seed=3)
-    c = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref, seed=4)
+    a = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref, options=InitialMeshOptions(seed=3, on_curves=False))
+    b = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref, options=InitialMeshOptions(seed=3, on_curves=False))
+    c = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref, options=InitialMeshOptions(seed=4, on_curves=False))
     np.testing.assert_array_equal(a.points, b.points)
     np.testing.assert_array_equal(a.triangles, b.triangles)
     assert a.points.shape != c.points.shape or not np.array_equal(a.points, c.points)
@@ -75,7 +88,7 @@ def test_deterministic_for_a_seed():
 
 def test_meshio_round_trip(tmp_path):
     ex = examples.load("model1")
-    mesh = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref)
+    mesh = initial_mesh(ex.model, ex.curves, scaleref=2 * ex.scaleref, options=OFF)
     path = tmp_path / "initial.vtu"
     mesh.to_meshio().write(path)
     back = Mesh.from_file(path)
@@ -109,14 +122,14 @@ def test_logger_progress(caplog):
     ex = examples.load("model1")
     log = logging.getLogger("meshopt_jax.test_initial")
     with caplog.at_level(logging.INFO, logger=log.name):
-        initial_mesh(ex.model, ex.curves, scaleref=3 * ex.scaleref, progress=log)
+        initial_mesh(ex.model, ex.curves, scaleref=3 * ex.scaleref, options=OFF, progress=log)
     assert any("initial mesh: done" in r.getMessage() for r in caplog.records)
 
 
 def test_quiet_by_default(caplog, capsys):
     ex = examples.load("model1")
     with caplog.at_level(logging.DEBUG):
-        initial_mesh(ex.model, ex.curves, scaleref=3 * ex.scaleref)
+        initial_mesh(ex.model, ex.curves, scaleref=3 * ex.scaleref, options=OFF)
     assert not caplog.records
     assert capsys.readouterr().out == ""
 
@@ -135,14 +148,19 @@ def _square(lo=200.0, hi=800.0):
         (dict(scaleref=0.0), "scaleref must be a positive"),
         (dict(scaleref=-5.0), "scaleref must be a positive"),
         (dict(scaleref=float("nan")), "scaleref must be a positive"),
-        (dict(scaleref=50.0, padding=-1.0), "padding must be a non-negative"),
+        (dict(scaleref=50.0, padding=-1.0), "padding must be a finite number >= 0"),
+        (dict(scaleref=50.0, seed=-1), "seed must be an integer >= 0"),
+        (dict(scaleref=50.0, options="fast"), "options must be an InitialMeshOptions"),
         (dict(), "exactly one of scaleref"),
         (dict(scaleref=0.2), "triangles, more than the limit"),
         (dict(scaleref=50.0, size=1.0), "exactly one of scaleref"),
     ],
 )
 def test_bad_inputs(kwargs, match):
-    with pytest.raises(ValueError, match=match):
+    kwargs = dict(kwargs)
+    opts = {k: kwargs.pop(k) for k in ("padding", "seed") if k in kwargs}
+    with pytest.raises(MeshoptError, match=match):
+        kwargs.setdefault("options", InitialMeshOptions(on_curves=False, **opts))
         initial_mesh(_model(), [_square()], **kwargs)
 
 
@@ -157,41 +175,41 @@ def test_curve_outside_model():
 
 def test_no_closed_domain_curve():
     horizon = Curve(np.array([[100.0, 500.0], [1900.0, 500.0]]), name="horizon")
-    with pytest.raises(ValueError, match="no closed domain curve"):
+    with pytest.raises(MeshoptError, match="no closed domain curve"):
         initial_mesh(_model(), [horizon], scaleref=50.0)
 
 
 def test_size_field_instead_of_scaleref():
     field = size_field(_model(), scaleref=60.0)
-    mesh = initial_mesh(_model(), _square(), size=field, padding=0.0)
+    mesh = initial_mesh(_model(), _square(), size=field, options=InitialMeshOptions(padding=0.0, on_curves=False))
     np.testing.assert_allclose(np.ptp(mesh.points, axis=0), [600.0, 600.0])
     _, q, ratio = host_quality(mesh.points, mesh.triangles, field.sample)
     assert q.min() >= 0.5 and 0.9 <= np.median(ratio) <= 1.1
 
 
 def test_large_count_allowed_only_on_request():
-    with pytest.raises(ValueError, match="allow_large"):
-        initial_mesh(_model(), [_square()], scaleref=50.0, limit=10)
-    mesh = initial_mesh(_model(), [_square()], scaleref=50.0, limit=10, allow_large=True)
+    with pytest.raises(MeshoptError, match="allow_large"):
+        initial_mesh(_model(), [_square()], scaleref=50.0, options=InitialMeshOptions(max_triangles=10, on_curves=False))
+    large = InitialMeshOptions(max_triangles=10, allow_large=True, on_curves=False)
+    mesh = initial_mesh(_model(), [_square()], scaleref=50.0, options=large)
     assert len(mesh.triangles) > 10
 
 
 def test_on_curves_puts_fixed_vertices_on_every_curve():
-    from meshopt_jax import _conform as conform, examples, _sizing as sizing
+    from meshopt_jax import _sizing as sizing
 
     ex = examples.load("model2")
     size = sizing.size_field(ex.model, scaleref=ex.scaleref)
-    mesh = initial_mesh(ex.model, ex.curves, size=size, on_curves=True)
-    plain = initial_mesh(ex.model, ex.curves, size=size)
+    mesh = initial_mesh(ex.model, ex.curves, size=size)  # the default seeds the curves
+    plain = initial_mesh(ex.model, ex.curves, size=size, options=OFF)
     for c in ex.curves:
-        loop = np.vstack([c.points, c.points[:1]]) if c.closed else c.points
-        _, d = conform.closest_on_polyline(mesh.points, loop)
+        d = c.project(mesh.points).distance
         on = d < 1e-9
         # About one vertex per local edge length along the curve, all of them fixed.
         h = np.sqrt(3) * size.sample(c.points).mean()
         assert on.sum() >= 0.7 * c.length / h
         assert mesh.fixed[on].all()
-        _, d0 = conform.closest_on_polyline(plain.points, loop)
+        d0 = c.project(plain.points).distance
         assert (d0 < 1e-9).sum() < 0.2 * on.sum()
     q = np.asarray(geometry.radius_ratio(geometry.corners(mesh.points, mesh.triangles)))
     assert q.min() > 0 and q.mean() > 0.94
@@ -203,3 +221,13 @@ def test_on_curves_puts_fixed_vertices_on_every_curve():
         assert (d.min(axis=1) < 1e-9).all(), c.name
         h = np.sqrt(3) * size.sample(keys)
         assert (np.sort(d, axis=1)[:, 1] > 0.5 * h).all(), c.name
+
+
+def test_options_reach_the_smoother():
+    # No smoothing steps at all: the dithered lattice as it is, a different mesh.
+    raw = InitialMeshOptions(iterations=0, delaunay_iterations=0, on_curves=False)
+    a = initial_mesh(_model(), [_square()], scaleref=50.0, options=raw)
+    b = initial_mesh(_model(), [_square()], scaleref=50.0, options=OFF)
+    assert a.points.shape != b.points.shape or not np.array_equal(a.points, b.points)
+    assert (signed_areas_host(a.points, a.triangles) > 0).all()
+

@@ -1,0 +1,67 @@
+"""Tests for the regions of the mesh (meshopt_jax/_regions.py): layers and trimming."""
+
+import numpy as np
+import pytest
+
+from meshopt_jax import _regions as regions
+from meshopt_jax._curves import Curve
+from meshopt_jax._mesh import signed_areas_host
+
+from test_conform import _grid_mesh
+
+
+def test_trim_keeps_the_triangles_inside_the_domain():
+    mesh = _grid_mesh()
+    domain = Curve(np.array([[20.0, 20.0], [80.0, 20.0], [80.0, 80.0], [20.0, 80.0]]), closed=True)
+    trimmed, kept, vmap = regions.trim(mesh, domain)
+    # The square [20, 80]^2 holds 6 x 6 grid cells of 2 triangles each.
+    assert trimmed.n_triangles == 72
+    assert trimmed.n_points == 49
+    np.testing.assert_allclose(signed_areas_host(trimmed.points, trimmed.triangles).sum(), 3600.0)
+    assert (vmap[np.unique(mesh.triangles[kept])] >= 0).all()
+    with pytest.raises(ValueError, match="no triangle lies inside"):
+        regions.trim(mesh, Curve(np.array([[500.0, 500], [600, 500], [600, 600]]), closed=True, name="far"))
+
+
+def test_layers_are_cut_by_a_chain_and_numbered_top_down():
+    mesh = _grid_mesh()
+    # The grid row at z = 40 as a chain of vertices.
+    row = np.flatnonzero(np.isclose(mesh.points[:, 1], 40.0))
+    row = row[np.argsort(mesh.points[row, 0])]
+    lab = regions.layers(mesh, {"h": row})
+    zc = mesh.points[mesh.triangles, 1].mean(1)
+    assert set(lab.tolist()) == {0, 1}
+    assert (lab[zc < 40] == 0).all() and (lab[zc > 40] == 1).all()
+    assert (regions.layers(mesh, {}) == 0).all()
+
+
+def test_inside_domain_is_the_centroid_test():
+    mesh = _grid_mesh()
+    domain = Curve(np.array([[20.0, 20.0], [80.0, 20.0], [80.0, 80.0], [20.0, 80.0]]), closed=True)
+    inside = regions.inside_domain(mesh, domain)
+    c = mesh.points[mesh.triangles].mean(axis=1)
+    np.testing.assert_array_equal(inside, ((c > 20) & (c < 80)).all(axis=1))
+
+
+def test_renumber_layers_merges_a_small_region_into_its_neighbour():
+    mesh = _grid_mesh()
+    zc = mesh.points[mesh.triangles, 1].mean(1)
+    xc = mesh.points[mesh.triangles, 0].mean(1)
+    layer = np.where(zc < 50, 0, 2).astype(np.int32)
+    # Two triangles of one grid cell at the bottom get a layer of their own.
+    cell = (xc > 40) & (xc < 50) & (zc > 90)
+    assert cell.sum() == 2
+    layer[cell] = 1
+    out = regions.renumber_layers(layer, mesh)
+    assert out.dtype == np.int32
+    np.testing.assert_array_equal(out, np.where(zc < 50, 0, 1))
+    # min_triangles=2 keeps it, and the labels become consecutive top down.
+    kept = regions.renumber_layers(layer, mesh, min_triangles=2)
+    assert sorted(set(kept.tolist())) == [0, 1, 2] and (kept[cell] == 2).all()
+
+
+def test_edges_in_renumbers_and_drops_edges_that_lost_a_vertex():
+    vmap = np.array([-1, 0, 1, 2, -1])
+    out = regions.edges_in({"a": np.array([0, 1, 2, 3, 4])}, vmap)
+    assert out["a"].dtype == np.int32
+    np.testing.assert_array_equal(out["a"], [[0, 1], [1, 2]])
