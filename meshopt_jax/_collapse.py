@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._mesh import angle_deficits, radius_ratios_host, signed_areas_host
+from ._mesh import angle_deficits, radius_ratios_host, signed_areas_host, vertex_triangles
 
 __all__ = ["collapse_sparse_vertices"]
 
 # A chain vertex is collapsed when it has at least this many triangles too few for its
-# angle (2 triangles on a straight boundary: 1.0; 1 at a right-angled corner: 0.5).
+# angle (2 triangles on a straight boundary: 1.0; 1 at a right-angled corner: 0.5); a
+# neighbour with this many too many is left to the flips.
 _DEFICIT = 0.75
 
 
@@ -36,13 +37,6 @@ def _sag(a: np.ndarray, v: np.ndarray, b: np.ndarray) -> float:
     """Distance of v from the chord a-b over the chord's length."""
     d = b - a
     return float(abs(d[0] * (v[1] - a[1]) - d[1] * (v[0] - a[0])) / (d @ d))
-
-
-def _incidence(tri: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """CSR vertex -> triangles: triangles of vertex v are ``ids[start[v]:start[v + 1]]``."""
-    flat = tri.ravel()
-    order = np.argsort(flat, kind="stable")
-    return np.searchsorted(flat[order], np.arange(n + 1)), order // 3
 
 
 def collapse_sparse_vertices(
@@ -86,8 +80,9 @@ def collapse_sparse_vertices(
     deficit = angle_deficits(points, tri[inside], n)
     ks = np.arange(len(loop)) if closed else np.arange(1, len(loop) - 1)
     ks = ks[removable[loop[ks]] & (deficit[loop[ks]] >= _DEFICIT)]
-    ks = ks[np.argsort(-deficit[loop[ks]], kind="stable")]
-    start, ids = _incidence(tri, n)
+    ks = ks[np.argsort(-deficit[loop[ks]], kind="stable")]  # the sparsest first
+    incidence = vertex_triangles(tri, n)
+    start, ids = incidence
     alive = np.ones(len(tri), bool)
     locked = np.zeros(n, bool)
     removed = []
@@ -101,29 +96,10 @@ def collapse_sparse_vertices(
         # collapse would leave it crowded beside a long chord.
         if _sag(points[a], points[v], points[b]) > max_sag or min(deficit[a], deficit[b]) < -_DEFICIT:
             continue
-        best = None
-        for u in (a, b):
-            gone = (tri[ts] == u).any(axis=1)
-            keep = ts[~gone]
-            new = tri[keep].copy()
-            new[new == v] = u
-            q = radius_ratios_host(points, new)
-            floor = np.where(inside[keep], min_quality, outside_quality)
-            if not (np.all(signed_areas_host(points, new) > 0) and np.all(q >= floor)):
-                continue
-            # u takes v's triangles: it must not end up with too many in turn
-            tu = ids[start[u] : start[u + 1]]
-            tu = tu[inside[tu] & ~np.isin(tu, ts[gone])]
-            after = _deficit_at(points, np.vstack([tri[tu], new[inside[keep]]]), u)
-            if after < -_DEFICIT:
-                continue
-            worst = float(q[inside[keep]].min()) if inside[keep].any() else 1.0
-            score = (-abs(after), worst)
-            if best is None or score > best[0]:
-                best = (score, ts[gone], keep, new)
+        best = _best_merge(points, tri, incidence, inside, v, ts, (a, b), (min_quality, outside_quality))
         if best is None:
             continue
-        _, gone, keep, new = best
+        gone, keep, new = best
         locked[tri[ts]] = True
         tri[keep] = new
         alive[gone] = False
@@ -131,3 +107,38 @@ def collapse_sparse_vertices(
     removed = np.asarray(removed, np.int64)
     rest = loop[~np.isin(loop, removed)]
     return tri[alive].astype(dtype), np.r_[rest, rest[:1]] if closed else rest, removed
+
+
+def _best_merge(points, tri, incidence, inside, v, ts, neighbours, floors):
+    """``(gone, keep, new)`` for merging chain vertex v into the better of its two chain
+    ``neighbours``, or None if neither may take it (host).
+
+    ``ts`` are v's triangles; ``gone`` those on the edge v-u (removed), ``keep`` the others
+    and ``new`` their corners with v replaced by u. Each changed triangle must stay
+    counter-clockwise with q (eq. 5-8) at least ``floors = (inside, outside)`` the domain,
+    and u must not end up with too many triangles for its angle. Of the two, the one whose
+    count comes nearer its angle's wins, then the better worst q inside.
+    """
+    start, ids = incidence
+    min_quality, outside_quality = floors
+    best = None
+    for u in neighbours:
+        gone = (tri[ts] == u).any(axis=1)
+        keep = ts[~gone]
+        new = tri[keep].copy()
+        new[new == v] = u
+        q = radius_ratios_host(points, new)
+        floor = np.where(inside[keep], min_quality, outside_quality)
+        if not (np.all(signed_areas_host(points, new) > 0) and np.all(q >= floor)):
+            continue
+        # u takes v's triangles: it must not end up with too many in turn
+        tu = ids[start[u] : start[u + 1]]
+        tu = tu[inside[tu] & ~np.isin(tu, ts[gone])]
+        after = _deficit_at(points, np.vstack([tri[tu], new[inside[keep]]]), u)
+        if after < -_DEFICIT:
+            continue
+        worst = float(q[inside[keep]].min()) if inside[keep].any() else 1.0
+        score = (-abs(after), worst)
+        if best is None or score > best[0]:
+            best = (score, ts[gone], keep, new)
+    return None if best is None else best[1:]

@@ -11,28 +11,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._mesh import Mesh, angle_deficits, radius_ratios_host, signed_areas_host
+from ._errors import MeshoptError
+from ._mesh import Mesh, angle_deficits, interior_edges, radius_ratios_host, signed_areas_host
 
-__all__ = ["interior_edges", "flip_edges", "VALENCE_TRADE"]
+__all__ = ["flip_edges", "VALENCE_TRADE"]
 
 # The "valence" criterion's default trade: a flip may not leave the pair's smaller q
 # below a floor (never a new sliver, even one better than the old) or below a fraction
 # of what it was; a gain of 1 / weight in q counts as much as one unit of valence
-# deviation. Chosen on the built-in models (model2: q mean 0.963 -> 0.965).
+# deviation. Chosen on the built-in models (model2: q mean 0.963 -> 0.965). The same
+# value is ``Stage2Options.flip_trade``'s default.
 VALENCE_TRADE = (0.5, 0.8, 10.0)  # (q floor, kept fraction of q, q weight)
-
-
-def interior_edges(triangles: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Each interior edge once: ``(t1, k1, t2, k2)``, triangle t1's edge k1 (from corner k1
-    to k1 + 1) is triangle t2's edge k2 (host)."""
-    a = triangles.reshape(-1)
-    b = np.roll(triangles, -1, axis=1).reshape(-1)
-    key = np.minimum(a, b).astype(np.int64) * (int(triangles.max()) + 1) + np.maximum(a, b)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    pair = np.flatnonzero(ks[1:] == ks[:-1])
-    h1, h2 = order[pair], order[pair + 1]
-    return h1 // 3, h1 % 3, h2 // 3, h2 % 3
 
 
 def _opposite_angle(p: np.ndarray, tri: np.ndarray, t: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -55,77 +44,48 @@ def flip_edges(
     """Flip interior edges until no flip helps; return ``(mesh, n_flips)``.
 
     ``criterion="delaunay"`` flips an edge whose opposite angles sum to more than pi;
-    ``"quality"`` flips where the smaller radius ratio q of the two triangles grows;
-    ``"valence"`` flips where the triangle counts at the four vertices come closer to those
-    of an equilateral mesh (6 around an inner vertex, 3 on each side of a straight curve),
-    with the change of q as a secondary term and a floor on q: ``trade = (floor, keep,
-    weight)``, a flip may leave the pair's worse q no lower than ``max(floor, keep * q)``
-    and a gain of ``1 / weight`` in q counts as one unit of valence (see ``_valence_gain``).
-    ``protected`` is a ``(k, 2)`` array of edges (vertex pairs) that must stay. The number
-    of triangles does not change, so a jitted energy keyed on shapes is reused.
+    ``"quality"`` flips where the smaller radius ratio q (eq. 5-8) of the two triangles
+    grows; ``"valence"`` flips where the triangle counts at the four vertices come closer
+    to those of an equilateral mesh (6 around an inner vertex, 3 on each side of a straight
+    curve), with the change of q as a secondary term and a floor on q: ``trade = (floor,
+    keep, weight)``, a flip may leave the pair's worse q no lower than ``max(floor, keep *
+    q)`` and a gain of ``1 / weight`` in q counts as one unit of valence (see
+    ``_valence_gain``). ``protected`` is a ``(k, 2)`` array of edges (vertex pairs) that
+    must stay. The number of triangles does not change, so a jitted energy keyed on shapes
+    is reused.
     """
     if criterion not in ("delaunay", "quality", "valence"):
-        raise ValueError(f"criterion must be 'delaunay', 'quality' or 'valence', got {criterion!r}")
+        raise MeshoptError(f"criterion must be 'delaunay', 'quality' or 'valence', got {criterion!r}")
     p = mesh.points
     tri = np.array(mesh.triangles, dtype=np.int64)
     n = len(p)
-    keep = set()
-    if protected is not None and len(protected):
-        pe = np.sort(np.asarray(protected, dtype=np.int64), axis=1)
-        keep = set((pe[:, 0] * n + pe[:, 1]).tolist())
+    keep = _protected_keys(protected, n)
     total = 0
-    region = None
+    region = dev = None
     # An edge's gain depends only on its two triangles and (valence) on the triangles at
     # its four quad vertices; a flip changes these only around its own four vertices, so
     # after the first round only edges with a vertex of the last round's flips are tested.
     dirty = np.ones(n, bool)
+    edges = mesh.interior_edges()  # the mesh's cached table serves the first round
     for _ in range(max_rounds):
-        t1, k1, t2, k2 = interior_edges(tri)
+        if criterion == "valence" and region is None:
+            region = _regions(tri, edges, keep, n)
+            # count - target per vertex and region; a flip changes only the counts (its
+            # quad's angle sums stay), so it is updated below, not recomputed.
+            dev = -angle_deficits(p, tri, n, region, int(region.max()) + 1)
+        t1, k1, t2, k2 = edges
         a, b = tri[t1, k1], tri[t1, (k1 + 1) % 3]
         c, d = tri[t1, (k1 + 2) % 3], tri[t2, (k2 + 2) % 3]
         near = dirty[a] | dirty[b] | dirty[c] | dirty[d]
-        t1, k1, t2, k2, a, b, c, d = (v[near] for v in (t1, k1, t2, k2, a, b, c, d))
-        new1 = np.stack([a, d, c], axis=1)
-        new2 = np.stack([d, b, c], axis=1)
-        if criterion == "delaunay":
-            gain = _opposite_angle(p, tri, t1, k1) + _opposite_angle(p, tri, t2, k2) - np.pi
-        else:
-            # the worse q of each pair, flipped and as it is
-            after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
-            before = np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
-            gain = after - before
-        if criterion == "valence":
-            if region is None:
-                region = _regions(tri, keep, n)
-                # count - target per vertex and region; a flip changes only the counts
-                # (its quad's angle sums stay), so it is updated below, not recomputed.
-                dev = -angle_deficits(p, tri, n, region, int(region.max()) + 1)
-            gain = _valence_gain(dev, region[t1], (a, b, c, d), after, before, trade)
-        cand = gain > tol
-        if keep:
-            key = np.minimum(a, b) * n + np.maximum(a, b)
-            cand &= ~np.isin(key, np.fromiter(keep, np.int64))
-        # The flipped pair (a, d, c), (d, b, c) must be counter-clockwise (convex quad).
-        cand &= (signed_areas_host(p, new1) > 0) & (signed_areas_host(p, new2) > 0)
+        pair = tuple(v[near] for v in (t1, k1, t2, k2))
+        quad = tuple(v[near] for v in (a, b, c, d))
+        gain, cand, new1, new2 = _gains(p, tri, pair, quad, criterion, region, dev, trade, tol, keep, n)
         idx = np.flatnonzero(cand)
         if len(idx) == 0:
             break
-        # Independent set: worst violations first, each triangle used once per round.
-        idx = idx[np.argsort(-gain[idx], kind="stable")]
-        used = np.zeros(len(tri), bool)
-        chosen = []
-        vused = np.zeros(n, bool)
-        for e in idx.tolist():
-            if not used[t1[e]] and not used[t2[e]]:
-                if criterion == "valence":
-                    # the gain counts each vertex's triangles: keep the four vertices apart too
-                    quad = (a[e], b[e], c[e], d[e])
-                    if vused[list(quad)].any():
-                        continue
-                    vused[list(quad)] = True
-                used[t1[e]] = used[t2[e]] = True
-                chosen.append(e)
-        chosen = np.asarray(chosen, dtype=np.int64)
+        chosen = _independent(idx, gain, pair, quad, len(tri), n, criterion == "valence")
+        t1, _, t2, _ = pair
+        a, b, c, d = quad
         tri[t1[chosen]] = new1[chosen]
         tri[t2[chosen]] = new2[chosen]
         if criterion == "valence":
@@ -135,16 +95,73 @@ def flip_edges(
         total += len(chosen)
         dirty[:] = False
         dirty[np.concatenate([a[chosen], b[chosen], c[chosen], d[chosen]])] = True
+        edges = interior_edges(tri)
     return Mesh(p, tri, mesh.fixed), total
 
 
-def _regions(tri: np.ndarray, keep: set, n: int) -> np.ndarray:
-    """Region per triangle: connected components across the edges that are not protected
-    (host). A flip never crosses a protected edge, so the labels stay valid."""
+def _protected_keys(protected: np.ndarray | None, n: int) -> set:
+    """The protected edges as keys ``min * n + max``."""
+    if protected is None or not len(protected):
+        return set()
+    pe = np.sort(np.asarray(protected, dtype=np.int64), axis=1)
+    return set((pe[:, 0] * n + pe[:, 1]).tolist())
+
+
+def _gains(p, tri, pair, quad, criterion, region, dev, trade, tol, keep, n):
+    """``(gain, cand, new1, new2)`` of each tested edge: its gain, whether it may flip (a
+    gain over ``tol``, not protected, a convex quad) and the flipped pair ``(a, d, c),
+    (d, b, c)`` of the edge (a, b) with opposite corners c, d (host)."""
+    t1, k1, t2, k2 = pair
+    a, b, c, d = quad
+    new1 = np.stack([a, d, c], axis=1)
+    new2 = np.stack([d, b, c], axis=1)
+    if criterion == "delaunay":
+        gain = _opposite_angle(p, tri, t1, k1) + _opposite_angle(p, tri, t2, k2) - np.pi
+    else:
+        # the worse q of each pair, flipped and as it is
+        after = np.minimum(radius_ratios_host(p, new1), radius_ratios_host(p, new2))
+        before = np.minimum(radius_ratios_host(p, tri[t1]), radius_ratios_host(p, tri[t2]))
+        gain = after - before
+    if criterion == "valence":
+        gain = _valence_gain(dev, region[t1], quad, after, before, trade)
+    cand = gain > tol
+    if keep:
+        key = np.minimum(a, b) * n + np.maximum(a, b)
+        cand &= ~np.isin(key, np.fromiter(keep, np.int64))
+    # The flipped pair must be counter-clockwise (a convex quad).
+    cand &= (signed_areas_host(p, new1) > 0) & (signed_areas_host(p, new2) > 0)
+    return gain, cand, new1, new2
+
+
+def _independent(idx, gain, pair, quad, m: int, n: int, apart: bool) -> np.ndarray:
+    """The edges of ``idx`` to flip this round: worst violations first, each triangle used
+    once; with ``apart`` (valence: the gain counts each vertex's triangles) no two share a
+    quad vertex either."""
+    t1, _, t2, _ = pair
+    a, b, c, d = quad
+    idx = idx[np.argsort(-gain[idx], kind="stable")]
+    used = np.zeros(m, bool)
+    vused = np.zeros(n, bool)
+    chosen = []
+    for e in idx.tolist():
+        if not used[t1[e]] and not used[t2[e]]:
+            if apart:
+                corners = [a[e], b[e], c[e], d[e]]
+                if vused[corners].any():
+                    continue
+                vused[corners] = True
+            used[t1[e]] = used[t2[e]] = True
+            chosen.append(e)
+    return np.asarray(chosen, dtype=np.int64)
+
+
+def _regions(tri: np.ndarray, edges: tuple[np.ndarray, ...], keep: set, n: int) -> np.ndarray:
+    """Region per triangle: connected components across the interior ``edges`` that are
+    not protected (host). A flip never crosses a protected edge, so the labels stay valid."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    t1, k1, t2, _ = interior_edges(tri)
+    t1, k1, t2, _ = edges
     a, b = tri[t1, k1], tri[t1, (k1 + 1) % 3]
     open_ = np.ones(len(t1), bool)
     if keep:

@@ -13,7 +13,76 @@ import jax
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-__all__ = ["Mesh", "signed_areas_host", "radius_ratios_host", "angle_deficits", "hilbert_index"]
+from ._errors import MeshoptError
+
+__all__ = [
+    "Mesh",
+    "interior_edges",
+    "triangle_neighbours",
+    "vertex_triangles",
+    "signed_areas_host",
+    "radius_ratios_host",
+    "angle_deficits",
+    "hilbert_index",
+]
+
+
+# --------------------------------------------------------------------------- connectivity
+# The one implementation of triangle adjacency. Mesh caches each on the (immutable) mesh
+# object; flips and collapses, which change a triangle array in a loop, call these on it.
+
+
+def interior_edges(
+    triangles: Int[np.ndarray, "m 3"],
+) -> tuple[Int[np.ndarray, " e"], Int[np.ndarray, " e"], Int[np.ndarray, " e"], Int[np.ndarray, " e"]]:
+    """Each interior edge once: ``(t1, k1, t2, k2)``, triangle t1's edge k1 (from corner k1
+    to k1 + 1) is triangle t2's edge k2 (host).
+
+    Sorted by the edge's key ``min * (max_index + 1) + max``, t1 < t2 within an edge. One
+    stable sort of the 3m directed edges; an edge of three or more triangles (not a valid
+    mesh) gives a pair per consecutive two.
+    """
+    if len(triangles) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, empty, empty
+    a = triangles.reshape(-1)
+    b = np.roll(triangles, -1, axis=1).reshape(-1)
+    key = np.minimum(a, b).astype(np.int64) * (int(triangles.max()) + 1) + np.maximum(a, b)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    pair = np.flatnonzero(ks[1:] == ks[:-1])
+    h1, h2 = order[pair], order[pair + 1]
+    return h1 // 3, h1 % 3, h2 // 3, h2 % 3
+
+
+def triangle_neighbours(triangles: Int[np.ndarray, "m 3"]) -> Int[np.ndarray, "m 3"]:
+    """``nbr[t, k]``: the triangle across edge k of t (opposite corner k), or -1 (host).
+
+    Edge k of triangle t runs from corner k+1 to corner k+2 (counter-clockwise in t), which
+    is :func:`interior_edges`'s edge k + 1 (from corner k + 1 to k + 2).
+    """
+    tri = np.asarray(triangles, dtype=np.int64)
+    return _neighbours_from(interior_edges(tri), len(tri))
+
+
+def _neighbours_from(edges: tuple[np.ndarray, ...], m: int) -> Int[np.ndarray, "m 3"]:
+    """The neighbour table from :func:`interior_edges`'s pairs: its edge k is opposite corner k + 2."""
+    t1, k1, t2, k2 = edges
+    nbr = np.full(3 * m, -1, dtype=np.int64)
+    nbr[3 * t1 + (k1 + 2) % 3] = t2
+    nbr[3 * t2 + (k2 + 2) % 3] = t1
+    return nbr.reshape(m, 3)
+
+
+def vertex_triangles(
+    triangles: Int[np.ndarray, "m 3"], n: int
+) -> tuple[Int[np.ndarray, " n+1"], Int[np.ndarray, " 3m"]]:
+    """CSR vertex -> triangles (host): the triangles of vertex v are
+    ``ids[start[v]:start[v + 1]]``, in increasing order; ``n`` is the number of vertices."""
+    flat = np.asarray(triangles).ravel()
+    order = np.argsort(flat, kind="stable")
+    start = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n))])
+    return start, order // 3
 
 
 def _corner_coordinates(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -122,28 +191,28 @@ class Mesh:
         pts = np.array(points, dtype=np.float64)
         tri = np.array(triangles)
         if pts.ndim != 2 or pts.shape[1] != 2:
-            raise ValueError(f"points must have shape (n, 2), got {pts.shape}")
+            raise MeshoptError(f"points must have shape (n, 2), got {pts.shape}")
         if tri.ndim != 2 or tri.shape[1] != 3:
-            raise ValueError(f"triangles must have shape (m, 3), got {tri.shape}")
+            raise MeshoptError(f"triangles must have shape (m, 3), got {tri.shape}")
         if tri.size and not np.issubdtype(tri.dtype, np.integer):
-            raise ValueError(f"triangles must hold integer indices, got dtype {tri.dtype}")
+            raise MeshoptError(f"triangles must hold integer indices, got dtype {tri.dtype}")
         tri = tri.astype(np.int32)
         bad = ~np.isfinite(pts).all(axis=1)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise ValueError(
+            raise MeshoptError(
                 f"{int(bad.sum())} vertices have NaN or inf coordinates; first is vertex {i} at {pts[i]}"
             )
         out = (tri < 0) | (tri >= len(pts))
         if out.any():
             t = int(np.flatnonzero(out.any(axis=1))[0])
-            raise ValueError(
+            raise MeshoptError(
                 f"triangle {t} {tri[t].tolist()} has a vertex index outside [0, {len(pts) - 1}]"
             )
         same = (tri[:, 0] == tri[:, 1]) | (tri[:, 1] == tri[:, 2]) | (tri[:, 0] == tri[:, 2])
         if same.any():
             t = int(np.flatnonzero(same)[0])
-            raise ValueError(f"triangle {t} {tri[t].tolist()} repeats a vertex")
+            raise MeshoptError(f"triangle {t} {tri[t].tolist()} repeats a vertex")
         if len(tri):
             key = np.sort(tri, axis=1).astype(np.int64)
             # One int64 per triangle (exact while n^3 < 2^63, n < 2e6): sorting it is many
@@ -159,7 +228,7 @@ class Mesh:
             if len(repeated):
                 same = flat == repeated[0] if flat is not None else (key == repeated[0]).all(axis=1)
                 dup = np.flatnonzero(same)
-                raise ValueError(
+                raise MeshoptError(
                     f"triangles {dup.tolist()} repeat the vertices {tri[dup[0]].tolist()}"
                 )
         area = signed_areas_host(pts, tri)
@@ -167,7 +236,7 @@ class Mesh:
         zero = np.abs(area) <= 1e-14 * max(scale, 1e-300) ** 2
         if zero.any():
             t = int(np.flatnonzero(zero)[0])
-            raise ValueError(
+            raise MeshoptError(
                 f"{int(zero.sum())} triangles have zero area; first is triangle {t} {tri[t].tolist()}"
             )
         cw = area < 0
@@ -176,14 +245,14 @@ class Mesh:
                 tri[cw] = tri[cw][:, [0, 2, 1]]
             else:
                 t = int(np.flatnonzero(cw)[0])
-                raise ValueError(
+                raise MeshoptError(
                     f"{int(cw.sum())} triangles are clockwise; first is triangle {t} "
                     f"{tri[t].tolist()} (pass orient=True to flip them)"
                 )
         if fixed is not None:
             fixed = np.array(fixed, dtype=bool)
             if fixed.shape != (len(pts),):
-                raise ValueError(f"fixed must have shape ({len(pts)},), got {fixed.shape}")
+                raise MeshoptError(f"fixed must have shape ({len(pts)},), got {fixed.shape}")
             fixed.setflags(write=False)
         pts.setflags(write=False)
         tri.setflags(write=False)
@@ -199,23 +268,52 @@ class Mesh:
     def n_triangles(self) -> int:
         return len(self.triangles)
 
-    def _edge_table(self) -> tuple[np.ndarray, np.ndarray]:
+    # Connectivity depends on the triangles only and the mesh is immutable, so each table
+    # is computed on first use and kept on this object (scikit-fem style); it goes with the
+    # object, and ``with_points`` hands it on to the moved mesh.
+    _CACHES = ("_edges", "_interior_edges", "_neighbours", "_vertex_triangles")
+
+    def _cached(self, name: str, build) -> Any:
+        """``build()``, computed once per Mesh object and stored read-only in its ``__dict__``."""
+        cached = self.__dict__.get(name)
+        if cached is None:
+            cached = build()
+            for x in cached if isinstance(cached, tuple) else (cached,):
+                x.setflags(write=False)
+            object.__setattr__(self, name, cached)
+        return cached
+
+    def _edge_table(self) -> tuple[Int[np.ndarray, "e 2"], Int[np.ndarray, " e"]]:
         """(unique edges (e, 2) sorted by (i, j), triangles per edge (e,)), cached (host).
 
         One int64 key i * n + j per edge: np.unique over it is many times faster than
-        over rows (2.8 s per call at 1e6 triangles), and the mesh is immutable.
+        over rows (2.8 s per call at 1e6 triangles).
         """
-        cached = self.__dict__.get("_edges")
-        if cached is None:
+
+        def build():
             n = np.int64(max(self.n_points, 1))
             e = np.sort(self.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
             keys, counts = np.unique(e[:, 0] * n + e[:, 1], return_counts=True)
-            edges = np.stack([keys // n, keys % n], axis=1)
-            edges.setflags(write=False)
-            counts.setflags(write=False)
-            cached = (edges, counts)
-            object.__setattr__(self, "_edges", cached)
-        return cached
+            return np.stack([keys // n, keys % n], axis=1), counts
+
+        return self._cached("_edges", build)
+
+    def interior_edges(
+        self,
+    ) -> tuple[Int[np.ndarray, " e"], Int[np.ndarray, " e"], Int[np.ndarray, " e"], Int[np.ndarray, " e"]]:
+        """``(t1, k1, t2, k2)``: triangle t1's edge k1 (corner k1 to k1 + 1) is triangle
+        t2's edge k2; each interior edge once (module :func:`interior_edges`, cached)."""
+        return self._cached("_interior_edges", lambda: interior_edges(self.triangles))
+
+    def neighbours(self) -> Int[np.ndarray, "m 3"]:
+        """``(m, 3)`` int64: the triangle across edge k of t (opposite corner k), or -1
+        (module :func:`triangle_neighbours`, cached)."""
+        return self._cached("_neighbours", lambda: _neighbours_from(self.interior_edges(), self.n_triangles))
+
+    def vertex_triangles(self) -> tuple[Int[np.ndarray, " n+1"], Int[np.ndarray, " 3m"]]:
+        """CSR ``(start (n + 1,), ids (3m,))``: vertex v's triangles are
+        ``ids[start[v]:start[v + 1]]`` (module :func:`vertex_triangles`, cached)."""
+        return self._cached("_vertex_triangles", lambda: vertex_triangles(self.triangles, self.n_points))
 
     def edges(self) -> Int[np.ndarray, "e 2"]:
         """Unique undirected edges ``(i, j)`` with ``i < j``, sorted (host)."""
@@ -233,8 +331,16 @@ class Mesh:
         return mask
 
     def with_points(self, points, *, fixed: Any = "keep") -> Mesh:
-        """The same connectivity with new vertex positions (validated)."""
-        return Mesh(points, self.triangles, self.fixed if fixed == "keep" else fixed)
+        """The same connectivity with new vertex positions (validated).
+
+        The connectivity tables already computed on this mesh are handed on, not rebuilt.
+        """
+        mesh = Mesh(points, self.triangles, self.fixed if fixed == "keep" else fixed)
+        if mesh.n_points == self.n_points:  # vertex_triangles depends on n too
+            for name in self._CACHES:
+                if name in self.__dict__:
+                    object.__setattr__(mesh, name, self.__dict__[name])
+        return mesh
 
     def reorder(self) -> tuple[Mesh, Int[np.ndarray, " n"], Int[np.ndarray, " m"]]:
         """Sort vertices and triangles along a Hilbert curve for memory locality (host).
@@ -261,7 +367,7 @@ class Mesh:
         """A Mesh from a ``meshio.Mesh`` (its triangle cells; z taken from the 2nd column)."""
         tris = [c.data for c in m.cells if c.type == "triangle"]
         if not tris:
-            raise ValueError("the mesh has no triangle cells")
+            raise MeshoptError("the mesh has no triangle cells")
         return cls(np.asarray(m.points)[:, :2], np.concatenate(tris), orient=orient)
 
     @classmethod

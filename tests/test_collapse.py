@@ -3,7 +3,7 @@ import pytest
 from scipy.spatial import Delaunay
 
 from meshopt_jax._collapse import collapse_sparse_vertices
-from meshopt_jax._flips import interior_edges
+from meshopt_jax._mesh import interior_edges
 from meshopt_jax._mesh import Mesh, angle_deficits, signed_areas_host
 
 

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from meshopt_jax._flips import VALENCE_TRADE, flip_edges, interior_edges
+from meshopt_jax._flips import VALENCE_TRADE, flip_edges
+from meshopt_jax._mesh import interior_edges
 from meshopt_jax._mesh import Mesh, radius_ratios_host, signed_areas_host
 
 # A long thin quad split along its long diagonal: both triangles are slivers.

@@ -114,3 +114,95 @@ def test_host_radius_ratio_matches_the_jax_one(random_mesh):
     )
     flipped = mesh.triangles[:, [0, 2, 1]]
     assert (radius_ratios_host(mesh.points, flipped) < 0).all()
+
+
+# --------------------------------------------------------------------------- connectivity
+# Each cached table against a brute-force computation over all triangle pairs / vertices.
+
+
+def _brute_pairs(tri):
+    """{(t, k): (t2, k2)}: edge k of t (corner k to k + 1) is edge k2 of t2, by scanning."""
+    out = {}
+    for t, a in enumerate(tri.tolist()):
+        for k in range(3):
+            e = {a[k], a[(k + 1) % 3]}
+            for t2, b in enumerate(tri.tolist()):
+                for k2 in range(3):
+                    if t2 != t and {b[k2], b[(k2 + 1) % 3]} == e:
+                        out[(t, k)] = (t2, k2)
+    return out
+
+
+def test_interior_edges_match_a_brute_force_scan(random_mesh):
+    from meshopt_jax._mesh import interior_edges
+
+    mesh = random_mesh(40, seed=7)
+    pairs = _brute_pairs(mesh.triangles)
+    t1, k1, t2, k2 = mesh.interior_edges()
+    assert len(t1) == len(pairs) // 2 == len(mesh.edges()) - len(mesh.boundary_edges())
+    got = {}
+    for a, b, c, d in zip(t1.tolist(), k1.tolist(), t2.tolist(), k2.tolist()):
+        assert a < c  # each edge once, lower triangle first
+        got[(a, b)], got[(c, d)] = (c, d), (a, b)
+    assert got == pairs
+    for x, y in zip(interior_edges(np.asarray(mesh.triangles, dtype=np.int64)), (t1, k1, t2, k2)):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_neighbours_match_a_brute_force_scan(random_mesh):
+    from meshopt_jax._mesh import triangle_neighbours
+
+    mesh = random_mesh(40, seed=8)
+    tri = mesh.triangles.tolist()
+    nbr = mesh.neighbours()
+    assert nbr.shape == (mesh.n_triangles, 3)
+    for t, a in enumerate(tri):
+        for k in range(3):
+            # edge k is opposite corner k
+            e = {a[(k + 1) % 3], a[(k + 2) % 3]}
+            across = [t2 for t2, b in enumerate(tri) if t2 != t and e <= set(b)]
+            assert nbr[t, k] == (across[0] if across else -1)
+    np.testing.assert_array_equal(triangle_neighbours(mesh.triangles), nbr)
+    assert (nbr < 0).sum() == len(mesh.boundary_edges())
+
+
+def test_vertex_triangles_match_a_brute_force_scan(random_mesh):
+    from meshopt_jax._mesh import vertex_triangles
+
+    mesh = random_mesh(40, seed=9)
+    start, ids = mesh.vertex_triangles()
+    assert start.shape == (mesh.n_points + 1,) and start[-1] == 3 * mesh.n_triangles
+    for v in range(mesh.n_points):
+        expected = [t for t, a in enumerate(mesh.triangles.tolist()) if v in a]
+        assert ids[start[v] : start[v + 1]].tolist() == expected
+    for x, y in zip(vertex_triangles(mesh.triangles, mesh.n_points), (start, ids)):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_connectivity_is_cached_read_only_and_survives_with_points(random_mesh):
+    mesh = random_mesh(60, seed=10)
+    nbr, csr, edges = mesh.neighbours(), mesh.vertex_triangles(), mesh.interior_edges()
+    assert mesh.neighbours() is nbr and mesh.vertex_triangles() is csr and mesh.interior_edges() is edges
+    with pytest.raises(ValueError):
+        nbr[0, 0] = 5
+    moved = mesh.with_points(mesh.points * 2.0)
+    assert moved.neighbours() is nbr and moved.vertex_triangles() is csr
+    # a fresh Mesh on the same triangles computes equal tables of its own
+    fresh = Mesh(mesh.points, mesh.triangles)
+    assert fresh.neighbours() is not nbr
+    np.testing.assert_array_equal(fresh.neighbours(), nbr)
+
+
+def test_connectivity_of_an_empty_mesh():
+    mesh = Mesh(SQUARE, np.zeros((0, 3), dtype=np.int64))
+    assert all(len(x) == 0 for x in mesh.interior_edges())
+    assert mesh.neighbours().shape == (0, 3)
+    start, ids = mesh.vertex_triangles()
+    assert start.tolist() == [0, 0, 0, 0, 0] and len(ids) == 0
+
+
+def test_validation_raises_the_package_error():
+    from meshopt_jax._errors import MeshoptError
+
+    with pytest.raises(MeshoptError, match="clockwise"):
+        Mesh(SQUARE, [[0, 2, 1]])
