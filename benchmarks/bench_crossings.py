@@ -18,10 +18,11 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from benchmarks._common import machine, timeit, write_section
-from meshopt_jax._crossings import curve_polygons, find_crossings
 from meshopt_jax._energies import size_shape_energy
 from meshopt_jax._fit import fit_energy
 from meshopt_jax._mesh import Mesh
+from meshopt_jax._polygons import curve_polygons
+from meshopt_jax._walk import find_crossings
 
 
 def lattice_mesh(k: int, seed: int = 0) -> Mesh:
@@ -60,9 +61,8 @@ def main(quick: bool = False, write: bool = True) -> str:
             else:
                 hi = mid
         curve = wavy_curve(lo, 2 * h)
-        from meshopt_jax import _crossings as _cx
-
-        _cx._CONNECTIVITY_CACHE.clear()
+        # A fresh Mesh has no connectivity cached yet: the first search builds it.
+        mesh = Mesh(mesh.points, mesh.triangles)
         t0 = time.perf_counter()
         cr = find_crossings(mesh, curve)
         t_first = time.perf_counter() - t0

@@ -27,7 +27,8 @@ def curve_chains(mesh: Mesh, curves: Sequence[Curve]) -> dict[str, np.ndarray]:
     vertex it passes through, or for an edge crossing the nearer end of that edge;
     repeats and immediate back-steps removed. Curve points inside triangles add nothing.
     """
-    from ._crossings import NODE_CROSSING, NODE_POINT, NODE_VERTEX, find_crossings
+    from ._walk import find_crossings
+    from ._walker import NODE_CROSSING, NODE_POINT, NODE_VERTEX
 
     cr = find_crossings(mesh, curves)
     pts = mesh.points

@@ -1,6 +1,6 @@
 """f3, the curve-fit energy (eqs. 5-13, 5-15), as pure JAX, and the w3 normalisation.
 
-The polygons come from the host search (``crossings.curve_polygons``); here every node
+The polygons come from the host search (``_polygons.curve_polygons``); here every node
 position is recomputed from the current vertices, so ``jax.grad`` is the exact gradient
 for that discrete structure. ``gradient="thesis"`` stops the gradient through the
 crossing points, which reproduces the thesis's partial g3 (eqs. 5-16, 5-17): only
@@ -16,7 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._crossings import NODE_CROSSING, NODE_VERTEX, Polygons
+from ._polygons import Polygons, node_positions_host
+from ._walker import NODE_CROSSING, NODE_VERTEX
 
 __all__ = ["fit_energy", "polygon_areas", "node_positions", "normalised_weight"]
 
@@ -106,9 +107,7 @@ def fit_energy_host(points: np.ndarray, polygons: Polygons) -> float:
     Same value as :func:`fit_energy`, without compiling anything: the optimiser uses it
     between solves (weight normalisation, stopping test).
     """
-    from ._crossings import _node_positions_host
-
-    pos = _node_positions_host(
+    pos = node_positions_host(
         np.asarray(points), np.asarray(polygons.kind), np.asarray(polygons.i), np.asarray(polygons.j),
         np.asarray(polygons.a), np.asarray(polygons.b),
     )

@@ -111,7 +111,7 @@ def f12_g12(points, triangles, scl, w1: float = 1.0, w2: float = 1.0):
 def f3_g3_thesis(points: Float[np.ndarray, "n 2"], polygons) -> tuple[float, Float[np.ndarray, "n 2"]]:
     """The thesis's f3 (eq. 5-15) and its partial g3 (eqs. 5-14, 5-16, 5-17), host.
 
-    ``polygons`` is a ``crossings.Polygons``. Crossing points come from eq. 5-11 solved as
+    ``polygons`` is a ``_polygons.Polygons``. Crossing points come from eq. 5-11 solved as
     a 2x2 linear system, and are constants for the derivative: only polygon nodes that
     are mesh vertices get g_i = pa * 0.5 (z_{i+1} - z_{i-1}, x_{i-1} - x_{i+1}).
     """

@@ -1,11 +1,15 @@
-"""Tests of the host crossing search (crossings.py)."""
+"""Tests of the host crossing search (_walker, _locate, _walk, _polygons)."""
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from meshopt_jax._crossings import NODE_CROSSING, NODE_POINT, NODE_VERTEX, curve_polygons, find_crossings, locate_points, triangle_neighbours
+from meshopt_jax._locate import locate_points
+from meshopt_jax._mesh import triangle_neighbours
+from meshopt_jax._polygons import curve_polygons
+from meshopt_jax._walk import find_crossings
+from meshopt_jax._walker import NODE_CROSSING, NODE_POINT, NODE_VERTEX
 from meshopt_jax._mesh import Mesh
 
 from conftest import _random_delaunay

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from meshopt_jax._crossings import curve_polygons
+from meshopt_jax._polygons import curve_polygons
 from meshopt_jax._fit import fit_energy, normalised_weight, polygon_areas
 from meshopt_jax._reference import f3_g3_thesis
 
@@ -112,7 +112,7 @@ def test_normalised_weight():
 
 
 def test_host_f3_equals_the_jax_f3(random_mesh):
-    from meshopt_jax._crossings import curve_polygons
+    from meshopt_jax._polygons import curve_polygons
     from meshopt_jax._fit import fit_energy, fit_energy_host
 
     mesh = random_mesh(300, seed=11)
