@@ -68,20 +68,21 @@ def _shortcut(chain: np.ndarray, mesh: Mesh, curve: Curve) -> np.ndarray:
     """
     if len(chain) < 3:
         return chain
-    n = np.int64(mesh.n_points)
+    tri = mesh.triangles
+    start, ids = mesh.vertex_triangles()  # the mesh's cached CSR, not rebuilt per chain
 
-    def key(t):
-        t = np.sort(np.asarray(t, dtype=np.int64), axis=1)
-        return (t[:, 0] * n + t[:, 1]) * n + t[:, 2]
-
-    tri_keys = np.sort(key(mesh.triangles))
-
-    def is_triangle(k):
-        at = np.minimum(np.searchsorted(tri_keys, k), len(tri_keys) - 1)
-        return tri_keys[at] == k
+    def is_triangle(a, b, c) -> np.ndarray:
+        """Whether a[i], b[i], c[i] (three distinct vertices) are the corners of a mesh
+        triangle: one of b's triangles holds a and c too."""
+        a, b, c = (np.atleast_1d(np.asarray(v, dtype=np.int64)) for v in (a, b, c))
+        deg = start[b + 1] - start[b]
+        slot = np.arange(max(int(deg.max(initial=0)), 1))
+        corners = tri[ids[np.minimum(start[b][:, None] + slot, len(ids) - 1)]]  # (k, d, 3)
+        holds = (corners == a[:, None, None]).any(-1) & (corners == c[:, None, None]).any(-1)
+        return (holds & (slot < deg[:, None])).any(axis=1) & (a != b) & (b != c) & (a != c)
 
     # Which consecutive triples are mesh triangles (vectorised; the loop below only reads).
-    is_tri = is_triangle(key(np.stack([chain[:-2], chain[1:-1], chain[2:]], axis=1)))
+    is_tri = is_triangle(chain[:-2], chain[1:-1], chain[2:])
     d_vertex = curve.project(mesh.points[chain]).distance
     mids = 0.5 * (mesh.points[chain[:-2]] + mesh.points[chain[2:]])
     d_mid = curve.project(mids).distance
@@ -89,8 +90,8 @@ def _shortcut(chain: np.ndarray, mesh: Mesh, curve: Curve) -> np.ndarray:
     for k in range(1, len(chain) - 1):
         a, b, c = out[-1], int(chain[k]), int(chain[k + 1])
         # A dropped predecessor changes the triple; test that rare case directly.
-        tri = is_tri[k - 1] if a == chain[k - 1] else bool(is_triangle(key([[a, b, c]]))[0])
-        if a != c and tri and d_vertex[k] > d_mid[k - 1]:
+        in_tri = is_tri[k - 1] if a == chain[k - 1] else bool(is_triangle(a, b, c)[0])
+        if a != c and in_tri and d_vertex[k] > d_mid[k - 1]:
             continue
         out.append(b)
     out.append(int(chain[-1]))

@@ -16,7 +16,6 @@ from scipy.sparse.csgraph import connected_components
 from ._conform import chain_edges
 from ._curves import Curve
 from ._errors import MeshoptError
-from ._flips import interior_edges
 from ._mesh import Mesh
 
 __all__ = ["layers", "renumber_layers", "inside_domain", "trim", "edges_in"]
@@ -27,20 +26,14 @@ def layers(mesh: Mesh, chains: dict[str, Int[np.ndarray, " c"]]) -> Int[np.ndarr
     edge cut, numbered by mean depth of their centroids (host)."""
     tri = mesh.triangles
     m = len(tri)
-    e = np.sort(tri[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    owner = np.repeat(np.arange(m), 3)
-    key = e[:, 0].astype(np.int64) * mesh.n_points + e[:, 1]
-    cut = set()
-    for name, chain in chains.items():
-        for a, b in chain_edges(chain).tolist():
-            cut.add(min(a, b) * mesh.n_points + max(a, b))
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    same = ks[1:] == ks[:-1]
-    if cut:
-        same &= ~np.isin(ks[1:], np.fromiter(cut, np.int64))
-    a, b = owner[order][:-1][same], owner[order][1:][same]
-    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m))
+    n = np.int64(mesh.n_points)
+    # Neighbouring triangles from the mesh's cached interior edges, less the chain edges.
+    t1, k1, t2, _ = mesh.interior_edges()
+    i, j = tri[t1, k1].astype(np.int64), tri[t1, (k1 + 1) % 3].astype(np.int64)
+    cut = [np.sort(chain_edges(chain), axis=1).astype(np.int64) for chain in chains.values()]
+    cut = np.concatenate([c[:, 0] * n + c[:, 1] for c in cut]) if cut else np.zeros(0, np.int64)
+    keep = ~np.isin(np.minimum(i, j) * n + np.maximum(i, j), cut)
+    graph = coo_matrix((np.ones(int(keep.sum())), (t1[keep], t2[keep])), shape=(m, m))
     _, labels = connected_components(graph, directed=False)
     return _by_depth(labels, mesh)
 
@@ -63,7 +56,7 @@ def renumber_layers(layer: np.ndarray, mesh: Mesh, min_triangles: int = 3) -> np
     if not len(layer):
         return layer.astype(np.int32)
     layer = np.asarray(layer).copy()
-    t1, k1, t2, k2 = interior_edges(mesh.triangles)
+    t1, _, t2, _ = mesh.interior_edges()
     for _ in range(4):
         counts = np.bincount(layer)
         small = np.flatnonzero((counts > 0) & (counts < min_triangles))
