@@ -18,7 +18,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks._common import HERE, lattice_mesh, machine, timeit, write_section  # noqa: E402
-from meshopt_jax import _energies as energies, reference  # noqa: E402
+from meshopt_jax import _energies as energies, _reference as reference  # noqa: E402
 from meshopt_jax._polygons import curve_polygons  # noqa: E402
 from meshopt_jax._fit import fit_energy  # noqa: E402
 from meshopt_jax._mesh import Mesh  # noqa: E402
