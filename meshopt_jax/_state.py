@@ -8,6 +8,8 @@ from collections.abc import Mapping
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
+from ._mesh import Mesh
+
 __all__ = ["MeshState"]
 
 
@@ -60,7 +62,25 @@ class MeshState:
         object.__setattr__(self, "chains", {k: _frozen(v) for k, v in dict(self.chains).items()})
 
     def replace(self, **changes) -> MeshState:
-        return dataclasses.replace(self, **changes)
+        """A new state with ``changes``; while the triangles stay, the new state's Mesh
+        takes over this one's cached connectivity (``Mesh.with_points``): at 1e6 triangles
+        rebuilding it costs ~0.6 s per crossing search."""
+        new = dataclasses.replace(self, **changes)
+        if "triangles" not in changes:
+            mesh = self.__dict__.get("_mesh") or self.__dict__.get("_parent_mesh")
+            if mesh is not None:
+                object.__setattr__(new, "_parent_mesh" if "points" in changes else "_mesh", mesh)
+        return new
+
+    @property
+    def mesh(self) -> Mesh:
+        """The current mesh (validated once per state, connectivity cached on it)."""
+        mesh = self.__dict__.get("_mesh")
+        if mesh is None:
+            parent = self.__dict__.pop("_parent_mesh", None)
+            mesh = parent.with_points(self.points) if parent is not None else Mesh(self.points, self.triangles)
+            object.__setattr__(self, "_mesh", mesh)
+        return mesh
 
     @property
     def sliding(self) -> Bool[np.ndarray, " n"]:

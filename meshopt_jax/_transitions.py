@@ -22,7 +22,7 @@ _jit_positions = jax.jit(positions)
 
 
 def current_mesh(state: MeshState) -> Mesh:
-    return Mesh(state.points, state.triangles)
+    return state.mesh
 
 
 def chain_edges(chains) -> np.ndarray:

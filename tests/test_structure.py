@@ -5,7 +5,6 @@ no module using another module's private names."""
 import ast
 from pathlib import Path
 
-import pytest
 
 import meshopt_jax
 
@@ -14,10 +13,6 @@ MAX_MODULE_LINES = 450
 MAX_FUNCTION_LINES = 80
 MAX_PUBLIC_PARAMETERS = 10
 
-# The reshaping of issue 17 is under way in several hands; the optimiser's engineer
-# removes this mark from the four checks when the last module is in shape (the walkers'
-# own test below is not marked).
-in_progress = pytest.mark.xfail(strict=False, reason="issue 17 in progress: some modules are not yet reshaped")
 
 
 def _modules():
@@ -50,13 +45,11 @@ def _functions(tree):
     yield from visit(tree, "", True)
 
 
-@in_progress
 def test_modules_are_short():
     long = {name: len(path.read_text().splitlines()) for name, path, _ in _modules()}
     assert {k: n for k, n in long.items() if n > MAX_MODULE_LINES} == {}
 
 
-@in_progress
 def test_functions_are_short():
     long = {}
     for mod, _, tree in _modules():
@@ -74,7 +67,6 @@ def _parameters(node) -> list[str]:
     return names[1:] if names[:1] in (["self"], ["cls"]) else names
 
 
-@in_progress
 def test_public_functions_take_at_most_ten_parameters():
     many = {}
     for mod, _, tree in _modules():
@@ -117,7 +109,6 @@ def _sibling_aliases(tree, here: Path):
     return aliases, bad
 
 
-@in_progress
 def test_no_module_uses_another_modules_private_names():
     bad = []
     for mod, path, tree in _modules():
