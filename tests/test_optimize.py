@@ -37,6 +37,14 @@ def _q_di(mesh, size):
     return q, di
 
 
+def _graded_field(mesh):
+    """A size field that grows across the mesh's bounding box (scl 20 m and up)."""
+    lo, hi = mesh.points.min(0), mesh.points.max(0)
+    xs, zs = np.linspace(lo[0] - 5, hi[0] + 5, 9), np.linspace(lo[1] - 5, hi[1] + 5, 7)
+    X, Z = np.meshgrid(xs, zs)
+    return sizing.SizeField(20.0 + 0.05 * X + 0.03 * Z, (xs[1] - xs[0], zs[1] - zs[0]), (xs[0], zs[0]))
+
+
 @pytest.fixture(scope="module")
 def small_runs():
     model, curves, scaleref = small_problem()
@@ -199,10 +207,7 @@ def test_energy_parts_match_a_numpy_evaluation(random_mesh):
     FLOOR_Q = FLOOR_DI = 0.5  # the EnergyOptions defaults
 
     mesh = random_mesh(200, seed=4)
-    lo, hi = mesh.points.min(0), mesh.points.max(0)
-    xs, zs = np.linspace(lo[0] - 5, hi[0] + 5, 9), np.linspace(lo[1] - 5, hi[1] + 5, 7)
-    X, Z = np.meshgrid(xs, zs)
-    size = sizing.SizeField(20.0 + 0.05 * X + 0.03 * Z, (xs[1] - xs[0], zs[1] - zs[0]), (xs[0], zs[0]))
+    size = _graded_field(mesh)
     scale = 7.0
     m, n = mesh.n_triangles, mesh.n_points
     mask = (np.arange(m) % 3 != 0).astype(float)
@@ -368,10 +373,7 @@ def test_energy_and_gradient_match_the_thesis_hand_gradients(random_mesh):
     from meshopt_jax._energy import EnergyModes, energy_and_gradient
 
     mesh = random_mesh(120, seed=2)
-    lo, hi = mesh.points.min(0), mesh.points.max(0)
-    xs, zs = np.linspace(lo[0] - 5, hi[0] + 5, 9), np.linspace(lo[1] - 5, hi[1] + 5, 7)
-    X, Z = np.meshgrid(xs, zs)
-    size = sizing.SizeField(20.0 + 0.05 * X + 0.03 * Z, (xs[1] - xs[0], zs[1] - zs[0]), (xs[0], zs[0]))
+    size = _graded_field(mesh)
     scale = 16.0
     (total, f1, f2, f3), g = energy_and_gradient(mesh.points, mesh.triangles, size, scale=scale, weights=(1.0, 15.0, 0.0),
                                                  modes=EnergyModes(size_gradient="thesis"))

@@ -5,7 +5,6 @@ no module using another module's private names."""
 import ast
 from pathlib import Path
 
-
 import meshopt_jax
 
 PACKAGE = Path(meshopt_jax.__file__).parent
