@@ -29,7 +29,7 @@ import optimistix as optx  # noqa: E402
 import scipy.optimize  # noqa: E402
 
 from benchmarks._common import HERE, machine, write_section  # noqa: E402
-from meshopt_jax import examples, geometry  # noqa: E402
+from meshopt_jax import _geometry as geometry, examples  # noqa: E402
 from meshopt_jax._energies import rms  # noqa: E402
 from meshopt_jax._initial import initial_mesh  # noqa: E402
 from meshopt_jax._options import InitialMeshOptions  # noqa: E402

@@ -134,7 +134,7 @@ class Problem:
     @classmethod
     def build(cls, mesh: Mesh, curves: Sequence[Curve], domain: Curve, size, options: Options, progress) -> Problem:
         """The frame for optimising ``mesh`` (host)."""
-        scale = solver_scale(size, mesh.points)
+        scale = solver_scale(size, mesh.points)  # the one scale; the methods below convert
         grid, origin, spacing = size.jax_arrays()
         snap = options.polish.snap
         with_fit = bool(curves) and options.energy.weights[2] > 0
@@ -170,6 +170,10 @@ class Problem:
     def to_metres(self, y: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, "n 2"]:
         """Solver units to metres."""
         return y * self.scale
+
+    def polygons_to_solver(self, polys):
+        """The crossing polygons (found in metres) in solver units."""
+        return polys.scaled(1.0 / self.scale)
 
     def initial_slide_bucket(self) -> int:
         """Room for about one sliding vertex per local edge length along every curve, and

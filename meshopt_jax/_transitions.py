@@ -40,7 +40,7 @@ def polygons(problem: Problem, state: MeshState) -> tuple[Polygons, MeshState]:
         # curves move off them, and a bigger bucket would mean another compilation.
         polys = curve_polygons(mesh, problem.curves, min_bucket=bucket_size(4 * polys.n_used_segments, 64))
     state = state.replace(poly_bucket=max(state.poly_bucket, polys.n_segments))
-    return polys.scaled(1.0 / problem.scale), state
+    return problem.polygons_to_solver(polys), state
 
 
 def flip(problem: Problem, state: MeshState, protected=None, criterion: str = "valence", trade=None) -> MeshState:

@@ -301,7 +301,7 @@ def test_builtin_models_reach_the_quality_bars(name):
     # The issue asks q mean >= 0.97; measured 0.9731, 0.9709, 0.9759 (model1, model2,
     # zigzag_smooth); the runs are deterministic.
     assert q.mean() >= 0.97
-    assert rep.f1 <= 0.10
+    assert rep["f1"] <= 0.10
     assert di.min() >= 0.5
     # The issue asks 0.05 scl; measured 0.033 to 0.045 over the models.
     for fit in rep["curves"].values():
