@@ -1,44 +1,45 @@
 """meshopt_jax: 2D triangular meshes for seismic finite-element modelling, by optimisation.
 
 float64 is not switched on here; call ``jax.config.update("jax_enable_x64", True)`` first.
+
+The names below load on first use (PEP 562): ``import meshopt_jax`` alone imports no
+JAX, so the command line answers ``--help`` and argument errors at once. Every name in
+``__all__`` behaves as an eager import would (``from meshopt_jax import *`` included).
+To add a public name, list it under its module here and in ``__all__``.
 """
 
-from . import _examples as examples
-from ._locate import locate_points
-from ._polygons import Polygons, curve_polygons
-from ._walk import find_crossings
-from ._curves import Curve
-from ._energies import shape_energy, size_energy, size_shape_energy
-from ._errors import MeshoptError
-from ._fit import fit_energy, normalised_weight, polygon_areas
-from ._flips import flip_edges
-from ._initial import initial_mesh, size_adapted_mesh
-from ._io import read_curves, read_mesh, write_curves, write_mesh
-from ._mesh import Mesh
-from ._caches import clear_caches
-from ._options import (
-    DEFAULT_WEIGHTS,
-    EnergyOptions,
-    InitialMeshOptions,
-    Options,
-    PolishOptions,
-    SolveOptions,
-    Stage2Options,
-)
-from ._pipeline import mesh_model, optimize
-from ._records import RESULTS, SolveRecord
-from ._result import MeshResult
-from ._plotting import plot_comparison, plot_histograms, plot_history, plot_mesh, plot_model
-from ._quality import curve_distances, quality_report
-from ._sizing import (
-    SizeField,
-    VelocityModel,
-    check_triangle_count,
-    expected_triangles,
-    limit_gradation,
-    sample_scl,
-    size_field,
-)
+import importlib
+
+# module -> the public names it gives the package ("examples" is the module itself)
+_EXPORTS = {
+    "_examples": ("examples",),
+    "_locate": ("locate_points",),
+    "_polygons": ("Polygons", "curve_polygons"),
+    "_walk": ("find_crossings",),
+    "_curves": ("Curve",),
+    "_energies": ("shape_energy", "size_energy", "size_shape_energy"),
+    "_errors": ("MeshoptError",),
+    "_fit": ("fit_energy", "normalised_weight", "polygon_areas"),
+    "_flips": ("flip_edges",),
+    "_initial": ("initial_mesh", "size_adapted_mesh"),
+    "_io": ("read_curves", "read_mesh", "write_curves", "write_mesh"),
+    "_mesh": ("Mesh",),
+    "_caches": ("clear_caches",),
+    "_options": (
+        "DEFAULT_WEIGHTS", "EnergyOptions", "InitialMeshOptions", "Options", "PolishOptions", "SolveOptions",
+        "Stage2Options",
+    ),
+    "_pipeline": ("mesh_model", "optimize"),
+    "_records": ("RESULTS", "SolveRecord"),
+    "_result": ("MeshResult",),
+    "_plotting": ("plot_comparison", "plot_histograms", "plot_history", "plot_mesh", "plot_model"),
+    "_quality": ("curve_distances", "quality_report"),
+    "_sizing": (
+        "SizeField", "VelocityModel", "check_triangle_count", "expected_triangles", "limit_gradation",
+        "sample_scl", "size_field",
+    ),
+}
+_SOURCE = {name: module for module, names in _EXPORTS.items() for name in names}
 
 __all__ = [
     "DEFAULT_WEIGHTS",
@@ -90,3 +91,20 @@ __all__ = [
     "write_curves",
     "write_mesh",
 ]
+
+
+def __getattr__(name):
+    module = _SOURCE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'meshopt_jax' has no attribute {name!r}")
+    mod = importlib.import_module(f".{module}", __name__)
+    value = mod if name == "examples" else getattr(mod, name)
+    globals()[name] = value  # once loaded, a plain attribute
+    return value
+
+
+def __dir__():
+    # the public names and the private submodules imported so far (no helper names)
+    loaded = [n for n, v in globals().items() if n.startswith("_") and not n.startswith("__")
+              and getattr(v, "__name__", None) == f"{__name__}.{n}"]
+    return sorted(set(__all__) | set(loaded))
