@@ -1,4 +1,4 @@
-"""Benchmark: the initial size-adapted mesh (initial.py) at about 1e4, 1e5 and 1e6 triangles.
+"""Benchmark: the initial size-adapted mesh (meshopt_jax._initial) at about 1e4, 1e5 and 1e6 triangles.
 
 Built-in model 1 with scaleref chosen for each target count (default padding). Times
 `initial_mesh` end to end (size field, count check, points, smoothing, Delaunay, Mesh

@@ -34,8 +34,9 @@ from meshopt_jax._energies import rms  # noqa: E402
 from meshopt_jax._initial import initial_mesh  # noqa: E402
 from meshopt_jax._options import InitialMeshOptions  # noqa: E402
 from meshopt_jax._sizing import size_field  # noqa: E402
+from meshopt_jax._options import SolveOptions  # noqa: E402
 
-RTOL, ATOL = 1e-8, 1e-5  # the optimiser's defaults (solvers.SolverOptions)
+RTOL, ATOL = SolveOptions().rtol, SolveOptions().atol  # the optimiser's defaults
 _REC: list[tuple[float, float, float]] = []
 
 

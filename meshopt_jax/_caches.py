@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
-from . import _energy as energy, _solvers as solvers
+from . import _energy as energy, _gradient_check as gradient_check, _quality as quality, _solvers as solvers
+from . import _transitions as transitions
 
 __all__ = ["clear_caches"]
 
 
 def clear_caches() -> None:
-    """Forget the cached energy functions and compiled solves (the next solve compiles
-    again). Per-mesh connectivity is cached on each ``Mesh`` and goes with it."""
+    """Forget the cached energy functions, compiled solves and jitted helpers (the next
+    call compiles again) and the quality report's edge trees. Per-mesh connectivity is
+    cached on each ``Mesh`` and goes with it."""
     energy.clear_caches()
     solvers.clear_caches()
+    transitions.clear_caches()
+    gradient_check.clear_caches()
+    quality.clear_caches()

@@ -14,10 +14,11 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from . import _energies as energies, _fit as fit, _geometry as geometry, _sizing as sizing
-from ._options import EnergyOptions
+from ._options import DEFAULT_WEIGHTS, EnergyOptions
 from ._triangle_sums import triangle_sums
 
 __all__ = ["EnergyModes", "energy_parts", "energy_and_gradient", "floor_penalty", "positions", "clear_caches"]
@@ -32,11 +33,11 @@ class EnergyModes:
     when there are no curves or w3 = 0; floor_q, floor_di: where the floor penalty starts.
     """
 
-    gradient: str = "exact"
-    size_gradient: str = "exact"
+    gradient: str = EnergyOptions.gradient
+    size_gradient: str = EnergyOptions.size_gradient
     with_fit: bool = False
-    floor_q: float = 0.5
-    floor_di: float = 0.5
+    floor_q: float = EnergyOptions.floor_q
+    floor_di: float = EnergyOptions.floor_di
 
     @classmethod
     def from_options(cls, options: EnergyOptions, with_fit: bool) -> EnergyModes:
@@ -65,7 +66,11 @@ def positions(y, frame):
 
 
 def floor_penalty(
-    q: Float[Array, " m"], di_scl: Float[Array, " m"], mask=None, floor_q: float = 0.5, floor_di: float = 0.5
+    q: Float[Array, " m"],
+    di_scl: Float[Array, " m"],
+    mask=None,
+    floor_q: float = EnergyOptions.floor_q,
+    floor_di: float = EnergyOptions.floor_di,
 ) -> Float[Array, ""]:
     """sum_t relu(floor_q - q_t)^2 + relu(floor_di - di_t / scl_t)^2 (beyond the thesis; traced).
 
@@ -146,7 +151,7 @@ def energy_and_gradient(
     size,
     *,
     scale: float,
-    weights=(1.0, 15.0, 0.0),
+    weights=(*DEFAULT_WEIGHTS[:2], 0.0),
     floor_weight: float = 0.0,
     polygons=None,
     modes: EnergyModes = EnergyModes(),
@@ -157,8 +162,6 @@ def energy_and_gradient(
     coordinates divided by ``scale`` as the solves do. Returns ``((total, f1, f2, f3),
     d total / d (points / scale))``. With ``floor_weight=0`` it is eq. 5-18a.
     """
-    import numpy as np
-
     y = jnp.asarray(np.asarray(points, dtype=np.float64) / scale)
     n, m = y.shape[0], len(triangles)
     slide = {"knots": jnp.asarray([0.0, 1.0]), "knot_xy": jnp.zeros((2, 2)), "index": jnp.zeros(0, jnp.int64),

@@ -18,6 +18,7 @@ from jaxtyping import Array, Float
 
 from ._polygons import Polygons, node_positions_host
 from ._walker import NODE_CROSSING, NODE_VERTEX
+from ._errors import MeshoptError
 
 __all__ = ["fit_energy", "polygon_areas", "node_positions", "normalised_weight"]
 
@@ -37,7 +38,7 @@ def node_positions(
     and mu set to 1/2, keeping values and gradients finite.
     """
     if gradient not in ("exact", "thesis"):
-        raise ValueError(f"gradient must be 'exact' or 'thesis', got {gradient!r}")
+        raise MeshoptError(f"gradient must be 'exact' or 'thesis', got {gradient!r}")
     points = jnp.asarray(points)
     kind = jnp.asarray(polygons.kind)
     a = jnp.asarray(polygons.a, dtype=points.dtype)

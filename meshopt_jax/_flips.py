@@ -12,16 +12,14 @@ from __future__ import annotations
 import numpy as np
 
 from ._errors import MeshoptError
+from ._options import Stage2Options
 from ._mesh import Mesh, angle_deficits, interior_edges, radius_ratios_host, signed_areas_host
 
 __all__ = ["flip_edges", "VALENCE_TRADE"]
 
-# The "valence" criterion's default trade: a flip may not leave the pair's smaller q
-# below a floor (never a new sliver, even one better than the old) or below a fraction
-# of what it was; a gain of 1 / weight in q counts as much as one unit of valence
-# deviation. Chosen on the built-in models (model2: q mean 0.963 -> 0.965). The same
-# value is ``Stage2Options.flip_trade``'s default.
-VALENCE_TRADE = (0.5, 0.8, 10.0)  # (q floor, kept fraction of q, q weight)
+# The "valence" criterion's default trade (q floor, kept fraction of q, q weight), the one
+# documented and measured at ``Stage2Options.flip_trade``.
+VALENCE_TRADE = Stage2Options.flip_trade
 
 
 def _opposite_angle(p: np.ndarray, tri: np.ndarray, t: np.ndarray, k: np.ndarray) -> np.ndarray:

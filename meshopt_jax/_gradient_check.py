@@ -32,6 +32,8 @@ from . import _fit as fit, _sizing as sizing
 from ._polygons import curve_polygons
 from ._walker import NODE_CROSSING
 from ._energy import energy_and_gradient
+from ._errors import MeshoptError
+from ._options import DEFAULT_WEIGHTS
 from ._mesh import Mesh
 
 __all__ = ["gradient_error", "gradient_errors_along", "f3_gradients"]
@@ -45,6 +47,11 @@ def _f3_grads():
         return fit.fit_energy(points, polygons), ge, gt
 
     return jax.jit(both)
+
+
+def clear_caches() -> None:
+    """Forget the compiled gradient pair."""
+    _f3_grads.cache_clear()
 
 
 def _points_triangles(mesh):
@@ -98,7 +105,7 @@ def gradient_error(
     mesh,
     curves: Sequence,
     size: sizing.SizeField | None = None,
-    weights: Sequence[float] = (1.0, 15.0, 1.0),
+    weights: Sequence[float] = DEFAULT_WEIGHTS,
     *,
     of: str = "f3",
     fixed: np.ndarray | None = None,
@@ -121,9 +128,9 @@ def gradient_error(
     polygons), ``n_moving_vertices`` (vertices where the two gradients differ).
     """
     if of not in ("f3", "total"):
-        raise ValueError(f"of must be 'f3' or 'total', got {of!r}")
+        raise MeshoptError(f"of must be 'f3' or 'total', got {of!r}")
     if of == "total" and size is None:
-        raise ValueError("of='total' needs size=SizeField(...) for f1")
+        raise MeshoptError("of='total' needs size=SizeField(...) for f1")
     points, triangles = _points_triangles(mesh)
     scale = _length_scale(points, triangles, size)
     polygons = curve_polygons((points, triangles), curves)
@@ -153,7 +160,7 @@ def gradient_error(
 
 
 def gradient_errors_along(records: Sequence, curves: Sequence, size: sizing.SizeField | None = None,
-                          weights: Sequence[float] = (1.0, 15.0, 1.0), *, of: str = "f3",
+                          weights: Sequence[float] = DEFAULT_WEIGHTS, *, of: str = "f3",
                           stages: Sequence[str] = ("stage1", "stage2")) -> list[dict]:
     """`gradient_error` at every mesh stored in ``keep_meshes=True`` records (host).
 

@@ -335,7 +335,7 @@ class Mesh:
 
         The connectivity tables already computed on this mesh are handed on, not rebuilt.
         """
-        mesh = Mesh(points, self.triangles, self.fixed if fixed == "keep" else fixed)
+        mesh = Mesh(points, self.triangles, self.fixed if isinstance(fixed, str) and fixed == "keep" else fixed)
         if mesh.n_points == self.n_points:  # vertex_triangles depends on n too
             for name in self._CACHES:
                 if name in self.__dict__:

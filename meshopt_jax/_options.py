@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from typing import Any
+
+import numpy as np
 
 from ._errors import MeshoptError
 
@@ -44,11 +47,17 @@ def _number(value, name: str, *, low: float = 0.0, strict: bool = False, high: f
 
 
 def _integer(value, name: str, *, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | float) or int(value) != value:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or int(value) != value:
         raise MeshoptError(f"{name} must be an integer >= {low}, got {value!r}")
     if value < low:
         raise MeshoptError(f"{name} must be an integer >= {low}, got {value!r}")
     return int(value)
+
+
+def _flag(value, name: str) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise MeshoptError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def _choice(value, name: str, choices: tuple[str, ...]) -> str:
@@ -92,6 +101,11 @@ class EnergyOptions:
             and half the worst q it starts from; the snapped solves do not lower it below
             the previous one's (halving it each round let zigzag's corner triangle go
             0.10, 0.05, 0.025 over three rounds).
+        guard_fraction: the guard is at most this fraction of the worst q at a solve's start
+            (a solve may not take its worst triangle below half of what it was: the floor
+            penalty alone can be outweighed by f3 at a domain corner).
+        guard_hold: a held guard stays below this fraction of the start's worst q, so a
+            start that is already worse can still be solved.
     """
 
     weights: tuple[float, float, float] = DEFAULT_WEIGHTS
@@ -103,6 +117,8 @@ class EnergyOptions:
     floor_di: float = 0.5
     chord_weight: float = 0.1
     q_guard: float = 0.1
+    guard_fraction: float = 0.5
+    guard_hold: float = 0.9
 
     def __post_init__(self):
         try:
@@ -119,6 +135,8 @@ class EnergyOptions:
         _set(self, floor_q=_number(self.floor_q, "floor_q", high=1.0), floor_di=_number(self.floor_di, "floor_di"))
         _set(self, chord_weight=_number(self.chord_weight, "chord_weight"))
         _set(self, q_guard=_number(self.q_guard, "q_guard", strict=True, high=1.0))
+        _set(self, guard_fraction=_number(self.guard_fraction, "guard_fraction", strict=True, high=1.0))
+        _set(self, guard_hold=_number(self.guard_hold, "guard_hold", strict=True, high=1.0))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -208,17 +226,32 @@ class PolishOptions:
             0.9729), at 1e6 triangles 0.970 -> 0.972. Trading after the second solve too
             left unrepaired pairs at 1e6 (q min 0.56, was 0.76), and trading in the
             stages as well took 1e6 to 0.962. Later rounds flip only to raise q.
+        snap_min_quality: a snap move that would take a triangle's q below this (where it
+            was above) is halved until none does; a vertex left off its curve stays free.
+        collapse_min_quality, collapse_outside_quality: the q every triangle a collapse
+            changes must keep, inside / outside the domain.
+        collapse_max_sag: a vertex is collapsed only where its distance from the chord
+            between its chain neighbours is at most this fraction of the chord (0.02 of a
+            chord of two edges is about 0.07 scl, which the polish solve then shortens;
+            0.03 took the built-in models' fit to 0.054 scl).
     """
 
     snap: bool = True
     polish_rounds: int = 3
     collapse_boundary: bool = True
     polish_trade: tuple[float, float, float] = (0.5, 0.6, 3.0)
+    snap_min_quality: float = 0.2
+    collapse_min_quality: float = 0.7
+    collapse_outside_quality: float = 0.2
+    collapse_max_sag: float = 0.02
 
     def __post_init__(self):
-        _set(self, snap=bool(self.snap), collapse_boundary=bool(self.collapse_boundary))
+        _set(self, snap=_flag(self.snap, "snap"), collapse_boundary=_flag(self.collapse_boundary, "collapse_boundary"))
         _set(self, polish_rounds=_integer(self.polish_rounds, "polish_rounds", low=0))
         _set(self, polish_trade=_trade(self.polish_trade, "polish_trade"))
+        for name in ("snap_min_quality", "collapse_min_quality", "collapse_outside_quality"):
+            _set(self, **{name: _number(getattr(self, name), name, high=1.0)})
+        _set(self, collapse_max_sag=_number(self.collapse_max_sag, "collapse_max_sag"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,7 +284,7 @@ class InitialMeshOptions:
         _set(self, seed=_integer(self.seed, "seed", low=0))
         _set(self, iterations=_integer(self.iterations, "iterations", low=0))
         _set(self, delaunay_iterations=_integer(self.delaunay_iterations, "delaunay_iterations", low=0))
-        _set(self, on_curves=bool(self.on_curves), allow_large=bool(self.allow_large))
+        _set(self, on_curves=_flag(self.on_curves, "on_curves"), allow_large=_flag(self.allow_large, "allow_large"))
         _set(self, max_triangles=_number(self.max_triangles, "max_triangles", strict=True))
 
 
@@ -280,7 +313,7 @@ class Options:
         for name, cls in _GROUPS.items():
             if not isinstance(getattr(self, name), cls):
                 raise MeshoptError(f"options.{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
-        _set(self, keep_meshes=bool(self.keep_meshes))
+        _set(self, keep_meshes=_flag(self.keep_meshes, "keep_meshes"))
 
     def replace(self, **changes: Any) -> Options:
         """A copy with fields set by their flat names (``weights=``, ``max_steps=``, ``snap=``,
@@ -296,5 +329,8 @@ class Options:
                 known = sorted({f.name for cls in _GROUPS.values() for f in dataclasses.fields(cls)} | {"keep_meshes"})
                 raise MeshoptError(f"unknown option {key!r}; the options are {', '.join(known)}")
             groups.setdefault(owner[0], {})[key] = value
+        clash = sorted(set(top) & set(groups))
+        if clash:
+            raise MeshoptError(f"give either the group {clash[0]!r} or fields of it, not both")
         new = {g: dataclasses.replace(getattr(self, g), **kw) for g, kw in groups.items()}
         return dataclasses.replace(self, **top, **new)

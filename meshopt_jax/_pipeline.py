@@ -6,7 +6,6 @@ size-adapted mesh (5-1), then ``optimize``.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Sequence
 
@@ -14,6 +13,7 @@ import numpy as np
 
 from . import _stages as stages
 from ._curves import Curve
+from ._errors import MeshoptError
 from ._mesh import Mesh
 from ._options import Options
 from ._problem import Problem, check_inputs, resolve_size, stage_reporter
@@ -27,8 +27,6 @@ __all__ = ["optimize", "mesh_model"]
 
 def _options(options) -> Options:
     if not isinstance(options, Options):
-        from ._errors import MeshoptError
-
         raise MeshoptError(f"options must be a meshopt_jax.Options, got {options!r}")
     return options
 
@@ -62,37 +60,15 @@ def optimize(
     problem = Problem.build(mesh, curves, domain, size, options, progress)
     if fixed is None:
         fixed = mesh.fixed if mesh.fixed is not None else mesh.boundary_vertices()
+    if np.shape(fixed) != (mesh.n_points,):
+        raise MeshoptError(f"fixed must be a ({mesh.n_points},) bool mask of the mesh's vertices, got shape {np.shape(fixed)}")
     state = MeshState(mesh.points, np.asarray(mesh.triangles), np.asarray(fixed, bool),
                       slide_bucket=problem.initial_slide_bucket())
     records: list[SolveRecord] = []
     for stage in (stages.stage1, stages.stage2, stages.snap, stages.polish):
         state, new = stage(problem, state)
         records.extend(new)
-    untrimmed, layer_full, trimmed, layer, curve_edges = stages.trimmed(problem, state)
-    status = _status(records)
-    problem.report("done", {"triangles": trimmed.n_triangles, "points": trimmed.n_points, "status": status})
-    return MeshResult(
-        mesh=trimmed, layer=layer, curve_edges=curve_edges, records=tuple(_cumulative(records)), status=status,
-        untrimmed=untrimmed, untrimmed_layer=layer_full, scale=problem.scale, fit_before_snap=state.fit_before_snap,
-    )
-
-
-def _status(records: Sequence[SolveRecord]) -> str:
-    """"ok", or the last stage-1 / stage-2 solve that left no usable mesh."""
-    status = "ok"
-    for r in records:
-        if r.stage in ("stage1", "stage2") and not r.result.usable:
-            status = "stage1: " + r.result.value if r.stage == "stage1" else f"stage2 round {r.round}: {r.result.value}"
-    return status
-
-
-def _cumulative(records: Sequence[SolveRecord]) -> list[SolveRecord]:
-    """Each record's ``compilations`` counted over the whole call up to it."""
-    out, total = [], 0
-    for r in records:
-        total += r.compilations
-        out.append(dataclasses.replace(r, compilations=total))
-    return out
+    return stages.finish(problem, state, records)
 
 
 def mesh_model(

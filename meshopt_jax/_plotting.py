@@ -182,7 +182,7 @@ def plot_history(history, ax=None):
     * ``f1``, ``f2``, ``f3``: a list of values or one float each; any may be missing or None;
       inf values are left out and a series that is all zero is not drawn.
 
-    This is the shape of ``MeshResult.history`` (values per evaluation, ``evaluations``
+    This is the shape of ``MeshResult.records`` (values per evaluation, ``evaluations``
     the total).
 
     Records follow one another on the x axis (each starts where the previous ended),

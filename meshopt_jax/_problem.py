@@ -11,7 +11,7 @@ import dataclasses
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from jaxtyping import Bool, Float
+from jaxtyping import Array, Bool, Float
 
 from . import _conform as conform, _curves as curves_mod, _sizing as sizing
 from ._curves import Curve
@@ -21,7 +21,7 @@ from ._mesh import Mesh
 from ._options import Options
 from ._polygons import bucket_size
 from ._progress import reporter
-from ._solvers import SolverOptions
+from ._solvers import SolverOptions, check_solver_size
 
 __all__ = ["Problem", "solver_scale", "check_inputs", "resolve_size", "stage_reporter"]
 
@@ -35,25 +35,29 @@ def solver_scale(size: sizing.SizeField, points: Float[np.ndarray, "n 2"]) -> fl
     return float(2.0 ** np.round(np.log2(np.median(size.sample(points)))))
 
 
-def check_inputs(model, curves: Sequence[Curve]) -> tuple[Curve, list[Curve]]:
-    """Every curve inside the model, and the domain curve among them (host)."""
-    curves = list(curves)
+def check_inputs(model, curves) -> tuple[Curve, list[Curve]]:
+    """Every curve a Curve inside the model, and the domain curve among them (host)."""
+    curves = list(curves_mod.as_curves(curves))
     for c in curves:
         c.check_inside(model)
-    closed = [c for c in curves if c.closed]
-    if not closed:
-        raise MeshoptError("no closed domain curve among the curves: the first closed curve bounds the domain")
-    return closed[0], curves
+    return curves_mod.domain_curve(curves), curves
 
 
 def resolve_size(model, scaleref, size) -> sizing.SizeField:
+    """The size field: ``size`` as given, or eq. 5-1 from ``scaleref`` (host)."""
+    if scaleref is not None and not (np.isfinite(scaleref) and scaleref > 0):
+        raise MeshoptError(f"scaleref must be a finite number > 0 (metres), got {scaleref}")
     if size is not None:
         return size
     if scaleref is None:
         raise MeshoptError("give scaleref (eq. 5-1, metres) or a SizeField as size=")
-    if not (np.isfinite(scaleref) and scaleref > 0):
-        raise MeshoptError(f"scaleref must be a finite number > 0 (metres), got {scaleref}")
     return sizing.size_field(model, scaleref=scaleref)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a)
+    a.setflags(write=False)
+    return a
 
 
 def _corner_mask(points: np.ndarray) -> np.ndarray:
@@ -72,7 +76,8 @@ def _corner_mask(points: np.ndarray) -> np.ndarray:
 
 def _at_key_points(points: np.ndarray, curves: Sequence[Curve]) -> np.ndarray:
     """The vertices that sit on a key point of the curves (a corner, an open curve's end,
-    a junction), as ``initial_mesh(on_curves=True)`` places them (host)."""
+    a junction), as ``initial_mesh`` with ``InitialMeshOptions(on_curves=True)`` places them
+    (host)."""
     mask = np.zeros(len(points), bool)
     keys = curves_mod.key_points(curves) if curves else np.zeros((0, 2))
     if len(keys):
@@ -117,9 +122,9 @@ class Problem:
     solver: SolverOptions
     modes: EnergyModes
     size: sizing.SizeField
-    grid: object
-    origin: object
-    spacing: object
+    grid: Float[Array, "nz nx"]
+    origin: Float[Array, " 2"]
+    spacing: Float[Array, " 2"]
     curves: tuple[Curve, ...]
     domain: Curve
     scaled_curves: tuple[Curve, ...]
@@ -144,18 +149,20 @@ class Problem:
             base = conform.slide_parameters(np.zeros((1, 2)), scaled, {}, np.zeros(1, bool))
             knots = (base["knots"], base["knot_xy"])
         s = options.solve
+        solver = SolverOptions(name=s.solver, rtol=s.rtol, atol=s.atol, max_steps=s.steps(snap), history_length=s.history_length)
+        check_solver_size(solver, 2 * mesh.n_points)  # before any long work
         return cls(
             options=options,
-            solver=SolverOptions(name=s.solver, rtol=s.rtol, atol=s.atol, max_steps=s.steps(snap), history_length=s.history_length),
+            solver=solver,
             modes=EnergyModes.from_options(options.energy, with_fit),
             size=size, grid=grid, origin=origin, spacing=spacing,
             curves=tuple(curves), domain=domain, scaled_curves=scaled,
             scale=scale,
-            vscale=size.sample(np.asarray(mesh.points)) / scale,
-            knots=knots,
+            vscale=_frozen(size.sample(np.asarray(mesh.points)) / scale),
+            knots=(_frozen(knots[0]), _frozen(knots[1])),
             n_triangles=mesh.n_triangles,
-            corners=_corner_mask(mesh.points),
-            key_fixed=_at_key_points(mesh.points, curves) if not snap else np.zeros(mesh.n_points, bool),
+            corners=_frozen(_corner_mask(mesh.points)),
+            key_fixed=_frozen(_at_key_points(mesh.points, curves) if not snap else np.zeros(mesh.n_points, bool)),
             report=stage_reporter(progress),
         )
 
@@ -177,6 +184,8 @@ class Problem:
 
     def initial_slide_bucket(self) -> int:
         """Room for about one sliding vertex per local edge length along every curve, and
-        half as many again: one compiled solve serves every polish round."""
+        half as many again (a bucket that must grow means a second compilation; the
+        polish's collapses and flips change the count by a few per cent): one compiled
+        solve serves every polish round."""
         est = sum(c.length / (np.sqrt(3.0) * float(self.size.sample(c.points).min())) for c in self.curves)
         return bucket_size(int(1.5 * est) + 1, 64) if self.curves else 64

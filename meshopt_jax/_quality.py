@@ -88,6 +88,11 @@ def _segment_distance(p, a, b):
 _EDGE_TREES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
+def clear_caches() -> None:
+    """Forget the edge trees (they also go with their meshes)."""
+    _EDGE_TREES.clear()
+
+
 def _edge_tree(mesh: Mesh):
     cached = _EDGE_TREES.get(mesh)
     if cached is None:
@@ -136,9 +141,9 @@ def _inside_mesh(mesh: Mesh, points: np.ndarray) -> np.ndarray:
     The crossing search's point location: ten times faster than matplotlib's trifinder
     at 1e5 triangles, and it accepts any valid mesh.
     """
-    import meshopt_jax  # the public name: the crossing search's modules are being split (issue 17)
+    from ._locate import locate_points
 
-    return meshopt_jax.locate_points(mesh, points)[0] >= 0
+    return locate_points(mesh, points)[0] >= 0
 
 
 def _subdivide(curve: Curve, spacing: float) -> np.ndarray:
@@ -259,11 +264,10 @@ def _fit_energy(mesh: Mesh, curves: Sequence[Curve]) -> float:
     """f3 of the mesh against the curves (eq. 5-15), in m^4, on the host."""
     if not curves:
         return 0.0
-    import meshopt_jax  # the public name, as in `_inside_mesh`
-
     from ._fit import fit_energy_host
+    from ._polygons import curve_polygons
 
-    return fit_energy_host(mesh.points, meshopt_jax.curve_polygons(mesh, list(curves)))
+    return fit_energy_host(mesh.points, curve_polygons(mesh, list(curves)))
 
 
 def quality_report(

@@ -392,7 +392,6 @@ def check_triangle_count(expected: float, limit: float = 2e6, allow_large: bool 
     if expected > limit and not allow_large:
         raise MeshoptError(
             f"the size field asks for about {expected:,.0f} triangles, more than the limit of {limit:,.0f}; "
-            "raise scaleref (or hmin) for a coarser mesh, or pass allow_large=True (or a larger limit, "
-            "InitialMeshOptions(max_triangles=...)) "
-            "if you mean it"
+            "raise the scaleref (or hmin) for a coarser mesh, or allow it if you mean it "
+            "(command line: --allow-large; Python: the option allow_large=True, or a larger max_triangles)"
         )

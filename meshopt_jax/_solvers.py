@@ -62,7 +62,7 @@ def check_solver_size(options: SolverOptions, n_variables: int) -> None:
         gb = 8.0 * n_variables**2 / 1e9
         raise MeshoptError(
             f"dense BFGS on {n_variables} variables would store a {n_variables} x {n_variables} "
-            f"matrix ({gb:.1f} GB); use solver='lbfgs' (the limit is {BFGS_MAX_VARIABLES} variables)"
+            f"matrix ({gb:.1f} GB); use solver='lbfgs' (command line: --solver lbfgs; the limit is {BFGS_MAX_VARIABLES} variables)"
         )
 
 

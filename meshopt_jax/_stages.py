@@ -2,7 +2,7 @@
 
 Thesis figure 5-3: stage 1 (f1 + f2, box boundary fixed, figure 5-7), stage 2 (f1 + f2 +
 w3n f3, rounds of crossing search and solve, figures 5-8, 5-9); then our snap step and
-polish rounds (conforming output). ``finish`` trims and tags the result.
+polish rounds (conforming output). ``finish`` trims and tags the result and returns it.
 """
 
 from __future__ import annotations
@@ -14,10 +14,11 @@ import numpy as np
 from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions
 from ._problem import Problem
 from ._records import SolveRecord
+from ._result import MeshResult
 from ._state import MeshState
-from ._transitions import chain_edges, collapse_boundary, current_mesh, flip, inner_solve, polygons
+from ._transitions import chain_edges, collapse_boundary, flip, inner_solve, polygons
 
-__all__ = ["stage1", "stage2", "snap", "polish", "trimmed"]
+__all__ = ["stage1", "stage2", "snap", "polish", "finish"]
 
 Records = list[SolveRecord]
 
@@ -58,7 +59,7 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
         f3_new = fit.fit_energy_host(problem.to_solver(state.points), polys)
         if not record.result.usable:
             break
-        state = flip(problem, state, chain_edges(conform.curve_chains(current_mesh(state), problem.curves)))
+        state = flip(problem, state, chain_edges(conform.curve_chains(state.mesh, problem.curves)))
         if f3_new >= opt.stage2.f3_decrease * f3_prev:
             break
         f3_prev = f3_new
@@ -70,13 +71,15 @@ def snap(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
     and flip; snapped vertices will slide along their curves, key points stay put."""
     if not problem.curves:
         return state, []
-    mesh = current_mesh(state)
+    mesh = state.mesh
     fit_before = max(quality.curve_distances(mesh, c, problem.size)["max"] for c in problem.curves)
     state = state.replace(fit_before_snap=fit_before)
     if not problem.options.polish.snap:
         return state, []
     chains = conform.curve_chains(mesh, problem.curves)
-    points, snapped, at_key = conform.snap_to_curves(mesh, problem.curves, chains)
+    points, snapped, at_key = conform.snap_to_curves(
+        mesh, problem.curves, chains, min_quality=problem.options.polish.snap_min_quality
+    )
     state = state.replace(points=points, chains=chains, snapped=snapped, at_key=at_key)
     state = flip(problem, state, chain_edges(chains))
     slide = _slide(problem, state)
@@ -139,18 +142,16 @@ def _polish_solve(problem: Problem, state: MeshState, k: int, w3p):
         if w3p is None:
             f3 = fit.fit_energy_host(problem.to_solver(state.points), polys)
             w3p = opt.energy.chord_weight * fit.normalised_weight(w3, f3, opt.energy.w3_offset)
-    inside = regions.inside_domain(current_mesh(state), problem.domain)
+    state = state.replace(inside=regions.inside_domain(state.mesh, problem.domain))
     hold = state.q_guard if k else None
-    state, record = inner_solve(problem, state, "snap", k, (w1, w2, w3p or 0.0), polys, slide=slide, inside=inside, hold_guard=hold)
+    state, record = inner_solve(problem, state, "snap", k, (w1, w2, w3p or 0.0), polys, slide=slide, hold_guard=hold)
     return state, record, w3p
 
 
-def trimmed(problem: Problem, state: MeshState):
-    """The final mesh: chains and layers on the padded mesh, then trimmed to the domain.
-
-    Returns ``(untrimmed, layer_full, trimmed, layer, curve_edges)``.
-    """
-    mesh = current_mesh(state)
+def finish(problem: Problem, state: MeshState, records: Records) -> MeshResult:
+    """The last stage: chains and layers on the padded mesh, the mesh trimmed to the domain
+    (figure 5-9), layers renumbered top down; returns the result (no later stage needs a state)."""
+    mesh = state.mesh
     if problem.curves:
         chains = conform.curve_chains(mesh, problem.curves)
         layer_full = regions.layers(mesh, chains)
@@ -158,6 +159,34 @@ def trimmed(problem: Problem, state: MeshState):
         chains = {}
         layer_full = np.zeros(mesh.n_triangles, np.int32)
     cut, kept_tri, vertex_map = regions.trim(mesh, problem.domain)
-    curve_edges = regions.edges_in(chains, vertex_map)
-    layer = regions.renumber_layers(layer_full[kept_tri], cut)
-    return mesh, layer_full, cut, layer, curve_edges
+    status = _status(records)
+    problem.report("done", {"triangles": cut.n_triangles, "points": cut.n_points, "status": status})
+    return MeshResult(
+        mesh=cut,
+        layer=regions.renumber_layers(layer_full[kept_tri], cut),
+        curve_edges=regions.edges_in(chains, vertex_map),
+        records=tuple(_cumulative(records)),
+        status=status,
+        untrimmed=mesh,
+        untrimmed_layer=layer_full,
+        scale=problem.scale,
+        fit_before_snap=state.fit_before_snap,
+    )
+
+
+def _status(records: Records) -> str:
+    """"ok", or the last stage-1 / stage-2 solve that left no usable mesh."""
+    status = "ok"
+    for r in records:
+        if r.stage in ("stage1", "stage2") and not r.result.usable:
+            status = "stage1: " + r.result.value if r.stage == "stage1" else f"stage2 round {r.round}: {r.result.value}"
+    return status
+
+
+def _cumulative(records: Records) -> list[SolveRecord]:
+    """Each record's ``compilations`` counted over the whole call up to it."""
+    out, total = [], 0
+    for r in records:
+        total += r.compilations
+        out.append(dataclasses.replace(r, compilations=total))
+    return out

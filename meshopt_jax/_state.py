@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import types
 from collections.abc import Mapping
 
 import numpy as np
@@ -36,6 +37,8 @@ class MeshState:
         snapped, at_key: ``(n,)`` after snapping, the vertices on their curve and those of
             them on a key point (corner, junction, curve end); None before.
         chains: curve name -> its ordered chain of mesh vertices (after snapping).
+        inside: ``(m,)`` the triangles inside the domain, which the next solve's f1, f2 and
+            floor count (the padding is trimmed off and must only stay valid); None: all.
         q_guard: the last polish solve's guard, which the next one holds (None before).
         poly_bucket, slide_bucket: the padded sizes of the crossing polygons and of the
             sliding vertices; they only grow, so one compiled solve serves all rounds.
@@ -49,6 +52,7 @@ class MeshState:
     snapped: Bool[np.ndarray, " n"] | None = None
     at_key: Bool[np.ndarray, " n"] | None = None
     chains: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    inside: Bool[np.ndarray, " m"] | None = None
     q_guard: float | None = None
     poly_bucket: int = 64
     slide_bucket: int = 64
@@ -57,14 +61,16 @@ class MeshState:
     fit_before_snap: float | None = None
 
     def __post_init__(self):
-        for name in ("points", "triangles", "fixed", "snapped", "at_key"):
+        for name in ("points", "triangles", "fixed", "snapped", "at_key", "inside"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
-        object.__setattr__(self, "chains", {k: _frozen(v) for k, v in dict(self.chains).items()})
+        object.__setattr__(self, "chains", types.MappingProxyType({k: _frozen(v) for k, v in dict(self.chains).items()}))
 
     def replace(self, **changes) -> MeshState:
         """A new state with ``changes``; while the triangles stay, the new state's Mesh
         takes over this one's cached connectivity (``Mesh.with_points``): at 1e6 triangles
         rebuilding it costs ~0.6 s per crossing search."""
+        if "triangles" in changes and "inside" not in changes:
+            changes["inside"] = None  # a per-triangle mask does not survive new triangles
         new = dataclasses.replace(self, **changes)
         if "triangles" not in changes:
             mesh = self.__dict__.get("_mesh") or self.__dict__.get("_parent_mesh")

@@ -9,20 +9,21 @@ import numpy as np
 
 from . import _collapse as collapse, _conform as conform, _flips as flips, _regions as regions
 from ._energy import energy_parts, positions
-from ._mesh import Mesh, radius_ratios_host, signed_areas_host
+from ._mesh import radius_ratios_host, signed_areas_host
 from ._polygons import Polygons, bucket_size, curve_polygons
 from ._problem import Problem
 from ._records import RESULTS, SolveRecord
 from ._solvers import solve
 from ._state import MeshState
 
-__all__ = ["inner_solve", "flip", "collapse_boundary", "polygons", "chain_edges", "current_mesh"]
+__all__ = ["inner_solve", "flip", "collapse_boundary", "polygons", "chain_edges"]
 
 _jit_positions = jax.jit(positions)
 
 
-def current_mesh(state: MeshState) -> Mesh:
-    return state.mesh
+def clear_caches() -> None:
+    """Forget the compiled position map."""
+    _jit_positions.clear_cache()
 
 
 def chain_edges(chains) -> np.ndarray:
@@ -33,7 +34,7 @@ def chain_edges(chains) -> np.ndarray:
 
 def polygons(problem: Problem, state: MeshState) -> tuple[Polygons, MeshState]:
     """The crossing search on the current mesh, in solver units, padded to the state's bucket."""
-    mesh = current_mesh(state)
+    mesh = state.mesh
     polys = curve_polygons(mesh, problem.curves, min_bucket=state.poly_bucket)
     if polys.n_segments > state.poly_bucket or (state.poly_bucket == 64 and 4 * polys.n_used_segments > polys.n_segments):
         # Room to grow fourfold: the crossings multiply once the vertices seeded on the
@@ -46,18 +47,22 @@ def polygons(problem: Problem, state: MeshState) -> tuple[Polygons, MeshState]:
 def flip(problem: Problem, state: MeshState, protected=None, criterion: str = "valence", trade=None) -> MeshState:
     """Edge flips of the current mesh (``protected`` edges kept; stage 2's trade by default)."""
     trade = problem.options.stage2.flip_trade if trade is None else trade
-    mesh, n = flips.flip_edges(current_mesh(state), protected, criterion=criterion, trade=trade)
+    mesh, n = flips.flip_edges(state.mesh, protected, criterion=criterion, trade=trade)
     return state.replace(triangles=np.asarray(mesh.triangles), flips=state.flips + n)
 
 
 def collapse_boundary(problem: Problem, state: MeshState, name: str) -> MeshState:
-    """Collapse the domain chain's vertices with too few triangles inside (collapse.py), then
+    """Collapse the domain chain's vertices with too few triangles inside (_collapse), then
     flip if any went; the removed vertices are left unused, no longer snapped, and fixed."""
-    mesh = current_mesh(state)
+    mesh = state.mesh
     inside = regions.inside_domain(mesh, problem.domain)
     removable = state.snapped & ~state.fixed
     chains = dict(state.chains)
-    tri, chains[name], removed = collapse.collapse_sparse_vertices(mesh.points, state.triangles, chains[name], inside, removable)
+    p = problem.options.polish
+    tri, chains[name], removed = collapse.collapse_sparse_vertices(
+        mesh.points, state.triangles, chains[name], inside, removable,
+        min_quality=p.collapse_min_quality, outside_quality=p.collapse_outside_quality, max_sag=p.collapse_max_sag,
+    )
     state = state.replace(triangles=tri, chains=chains, collapses=state.collapses + len(removed))
     if len(removed):
         state = flip(problem, state, chain_edges(chains))
@@ -107,20 +112,30 @@ def _energy_args(problem: Problem, state: MeshState, frame, weights, polys, q_gu
 
 
 def _guard(problem: Problem, q_start: float, hold: float | None) -> float:
-    """The solve's q guard: below half its worst start q; at least ``hold`` (the previous
-    polish solve's) where the start allows, so that it cannot halve round after round."""
-    cap = problem.options.energy.q_guard
-    q_guard = min(cap, 0.5 * q_start)
+    """The solve's q guard (``EnergyOptions.q_guard``, ``guard_fraction``, ``guard_hold``):
+    below half its worst start q; at least ``hold`` (the previous polish solve's) where the
+    start allows, so that it cannot halve round after round."""
+    e = problem.options.energy
+    q_guard = min(e.q_guard, e.guard_fraction * q_start)
     if hold is not None:
-        q_guard = min(cap, max(hold, q_guard), 0.9 * q_start)
+        q_guard = min(e.q_guard, max(hold, q_guard), e.guard_hold * q_start)
     return q_guard
 
 
 def inner_solve(
-    problem: Problem, state: MeshState, stage: str, rnd: int, weights, polys, *, slide=None, inside=None, hold_guard=None
+    problem: Problem,
+    state: MeshState,
+    stage: str,
+    rnd: int,
+    weights: tuple[float, float, float],
+    polys: Polygons | None,
+    *,
+    slide: dict | None = None,
+    hold_guard: float | None = None,
 ) -> tuple[MeshState, SolveRecord]:
-    """One inner solve from ``state`` with its ``fixed`` vertices held; ``inside`` (m,)
-    masks the triangles the energy counts (None: all). Returns the new state and the record."""
+    """One inner solve from ``state``: its ``fixed`` vertices held, ``slide``'s vertices on
+    their curves, f1, f2 and the floor over ``state.inside`` (None: every triangle), the
+    weights (w1, w2, w3) of eq. 5-18a. Returns the new state and the solve's record."""
     y = problem.to_solver(state.points)
     arrays, s0, state = _slide_arrays(problem, state, slide)
     frame = (jnp.asarray(y), jnp.asarray(state.fixed), {k: jnp.asarray(v) for k, v in arrays.items()}, jnp.asarray(problem.vscale))
@@ -128,7 +143,7 @@ def inner_solve(
     # y is where the solve starts (sliding vertices' s0 maps back onto their positions).
     q_start = float(radius_ratios_host(y, state.triangles).min())
     q_guard = _guard(problem, q_start, hold_guard)
-    mask = None if inside is None else inside.astype(np.float64)
+    mask = None if state.inside is None else state.inside.astype(np.float64)
     args = _energy_args(problem, state, frame, weights, polys, q_guard, mask)
 
     def progress(evaluations, energy):

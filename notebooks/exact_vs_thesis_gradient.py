@@ -461,14 +461,14 @@ for label, (blabel, llabel) in BFGS_CASES.items():
 **Solvers ({label}, scaleref {RESULTS[b[0]]['scaleref']:g} m; exact / thesis).** {parts}.
 """
 solves = [h for r in RESULTS.values() for h in r["result"].records]
-at_budget = sum(h.result != "successful" for h in solves)
+at_budget = sum(h.result in (mj.RESULTS.max_steps_reached, mj.RESULTS.nonlinear_max_steps_reached) for h in solves)
 if RUN_SNAP:
     text += "\n**Snapping.** Largest distance from the curves after snapping: " + ", ".join(
         f"{r['fit_max']:.3f} scl ({r['gradient']})" for r in snap_pair) + ".\n"
 text += f"""
 Runs whose status is not ok: {names([k for k, r in RESULTS.items() if r['status'] != 'ok'])}.
-Inner solves that stopped on optimistix's tolerances: {len(solves) - at_budget} of {len(solves)};
-the other {at_budget} ran to their step budget (results: {', '.join(sorted({h.result.value for h in solves}))}).
+Inner solves that ran to their step budget: {at_budget} of {len(solves)}; the others ended
+{', '.join(sorted({h.result.value for h in solves if not h.result.value.endswith('max_steps_reached')}))}.
 Total time of this notebook: {time.perf_counter() - T_START:.0f} s for {len(RESULTS)} runs.
 """
 display(Markdown(text))
