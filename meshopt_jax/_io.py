@@ -1,46 +1,60 @@
 """Mesh files: Gmsh .msh (2.2 and 4.1) with physical groups, VTU and XDMF with cell data;
 curves files (JSON). Host.
 
-meshio does the formats, except that Gmsh 4.1 is written here: meshio's 4.1 writer
-groups the nodes by entity and so renumbers them, and needs per-node entity tags.
+meshio does the formats, except Gmsh 4.1 (`_gmsh`) and the two-file XDMF (`_xdmf`).
+Every file is written to a temporary name in its folder and renamed when whole
+(`_files`), so a failed or interrupted write leaves no partial file.
+
+Axes: x to the right, z = depth down (the mesh's own frame), written as the file's
+y = z (third coordinate 0 where the format has one); ``z_up=True`` writes y = -depth, so
+that a y-up viewer shows the model the right way up (the triangles stay counter-clockwise
+in the file's (x, y)); ``read_mesh(path, z_up=True)`` reads such a file back.
 
 What a file holds:
 
 * triangles, each layer ``k`` a physical surface group with tag ``k + 1`` named
   ``layer_k`` (no ``layer`` given: every triangle in ``layer_0``);
-* each curve a group of line elements on its mesh edges, named by the curve, with
-  physical tags after the layers' (``max layer + 2``, ...), so every tag in the file is
-  unique;
-* in VTU and XDMF, cell data ``layer``, ``q`` and ``di`` on the triangles and ``curve``
-  (the curve's index) on the lines, -1 where a value does not apply; the curve names go
-  in the field data ``curve_names`` as JSON bytes. Extra ``cell_data`` (one value per
-  triangle) is added to any format meshio can store it in (not Gmsh 4.1).
+* each curve, then each boundary group (`boundary_groups`: ``free_surface``,
+  ``absorbing``, ...), a group of line elements on its mesh edges, named by it, with
+  physical tags after the layers' (``max layer + 2``, ...), so every tag is unique;
+* cell data on the triangles in every format: ``layer``, then ``velocity`` when given and
+  any extra ``cell_data`` (one value per triangle); Gmsh as ``$ElementData`` (0 on the
+  line elements, -1 for ``layer``); VTU and XDMF also ``q`` and ``di``;
+* VTU: the lines in the same file with cell data ``curve`` (the group's index, -1 on the
+  triangles; NaN or -1 for the triangle data on the lines); the group names in the field
+  data ``curve_names`` as JSON bytes;
+* XDMF (for dolfinx): cells and facets apart, ``mesh.xdmf`` (triangles) and
+  ``mesh_facets.xdmf`` (the line groups, cell data ``group`` = the physical tag, names as
+  meshio field data), plus ``mesh_groups.json`` with the names (see `_xdmf`).
 
 A ``.msh`` 4.1 file holds the triangles grouped by layer (one element block per layer,
 stable within a layer), so they come back in that order; 2.2, VTU and XDMF keep the
-order. Points are written with z = 0 and read back as (x, z).
+order.
 
 A curves file (`read_curves`, `write_curves`) is a JSON list of objects, one per curve,
 in metres (x right, z depth down): ``{"name": str, "closed": bool, "points": [[x, z],
 ...]}``; ``{"curves": [...]}`` is read too.
 
-Bad input (an unknown format, a file without triangles, a malformed curves file) raises
-`MeshoptError` with a message that names the file and the problem.
+Bad input (an unknown format, a missing folder, a file without triangles, a malformed
+curves file) raises `MeshoptError` with a message that names the argument and the problem.
 """
-
 from __future__ import annotations
 
 import json
 import os
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
-from jaxtyping import Int
+from jaxtyping import Float, Int
 
 from ._curves import Curve
 from ._errors import MeshoptError
+from ._files import FileMesh, atomic_path, check_folder
+from ._gmsh import write_gmsh22, write_gmsh41
 from ._mesh import Mesh
+from ._xdmf import read_facets, write_xdmf
 
 __all__ = ["write_mesh", "read_mesh", "mesh_format", "read_curves", "write_curves"]
 
@@ -63,36 +77,72 @@ def mesh_format(path, file_format: str | None = None) -> str:
     return _FORMATS[ext]
 
 
-def _check(mesh: Mesh, layer, curve_edges, cell_data):
+def _edge_groups(mesh: Mesh, groups, what: str) -> dict[str, np.ndarray]:
+    """Checked name -> (k, 2) int64 edges; ``what`` names the argument in messages."""
+    out: dict[str, np.ndarray] = {}
+    if groups is not None and not isinstance(groups, Mapping):
+        raise MeshoptError(f"{what} must be a dict of name -> (k, 2) edges, got {type(groups).__name__}")
+    for name, e in (groups or {}).items():
+        if not isinstance(name, str) or not name or any(ch in name for ch in '"\n'):
+            raise MeshoptError(f"{what} names must be non-empty strings without quotes or newlines, got {name!r}")
+        try:
+            arr = np.asarray(e, dtype=np.int64).reshape(-1, 2)
+        except (TypeError, ValueError):
+            raise MeshoptError(f"{what}[{name!r}] must be (k, 2) integer vertex pairs") from None
+        if arr.size and (arr.min() < 0 or arr.max() >= mesh.n_points):
+            raise MeshoptError(f"{what}[{name!r}] has a vertex index outside [0, {mesh.n_points - 1}]")
+        out[name] = arr
+    return out
+
+
+def _check_layer(mesh: Mesh, layer) -> np.ndarray:
     m = mesh.n_triangles
     if layer is None:
-        lay = np.zeros(m, dtype=np.int64)
-    else:
-        lay = np.asarray(layer)
-        if lay.shape != (m,) or not np.issubdtype(lay.dtype, np.integer):
-            raise MeshoptError(f"layer must be {m} integers (one per triangle), got shape {lay.shape} dtype {lay.dtype}")
-        if m and lay.min() < 0:
-            raise MeshoptError(f"layer values must be >= 0, got {int(lay.min())}")
-        lay = lay.astype(np.int64)
-    edges: dict[str, np.ndarray] = {}
-    for name, e in (curve_edges or {}).items():
-        arr = np.asarray(e, dtype=np.int64).reshape(-1, 2)
-        if arr.size and (arr.min() < 0 or arr.max() >= mesh.n_points):
-            raise MeshoptError(f"curve_edges[{name!r}] has a vertex index outside [0, {mesh.n_points - 1}]")
-        if not isinstance(name, str) or not name or any(ch in name for ch in '"\n'):
-            raise MeshoptError(f"curve names must be non-empty strings without quotes or newlines, got {name!r}")
-        edges[name] = arr
-    extra = {}
+        return np.zeros(m, dtype=np.int64)
+    lay = np.asarray(layer)
+    if lay.shape != (m,) or not np.issubdtype(lay.dtype, np.integer):
+        raise MeshoptError(f"layer must be {m} integers (one per triangle), got shape {lay.shape} dtype {lay.dtype}")
+    if m and lay.min() < 0:
+        raise MeshoptError(f"layer values must be >= 0, got {int(lay.min())}")
+    return lay.astype(np.int64)
+
+
+def _check_cell_data(mesh: Mesh, cell_data, velocity) -> dict[str, np.ndarray]:
+    m = mesh.n_triangles
+    extra: dict[str, np.ndarray] = {}
+    if velocity is not None:
+        v = np.asarray(velocity)
+        if v.shape != (m,) or not np.issubdtype(v.dtype, np.number) or not np.all(np.isfinite(v)):
+            raise MeshoptError(f"velocity must be {m} finite numbers (one per triangle), got shape {v.shape}")
+        extra["velocity"] = v.astype(np.float64)
     for name, v in (cell_data or {}).items():
         arr = np.asarray(v)
         if arr.shape[:1] != (m,):
             raise MeshoptError(f"cell_data[{name!r}] must have one value per triangle ({m}), got shape {arr.shape}")
+        if name in ("layer", "q", "di", "curve", "group") or name in extra:
+            raise MeshoptError(f"cell_data[{name!r}]: the name is taken (layer, q, di, curve, group, velocity)")
         extra[name] = arr
-    return lay, edges, extra
+    return extra
 
 
-def _points3(mesh: Mesh) -> np.ndarray:
-    return np.column_stack([mesh.points, np.zeros(mesh.n_points)])
+def _file_mesh(mesh: Mesh, layer, curve_edges, boundary, cell_data, velocity, z_up: bool) -> FileMesh:
+    """Everything write_mesh writes, checked, in the file's axes."""
+    lay = _check_layer(mesh, layer)
+    groups = _edge_groups(mesh, curve_edges, "curve_edges")
+    bound = _edge_groups(mesh, boundary, "boundary")
+    both = sorted(set(groups) & set(bound))
+    if both:
+        raise MeshoptError(f"boundary group {both[0]!r} has the name of a curve in curve_edges; rename it")
+    groups.update(bound)
+    extra = _check_cell_data(mesh, cell_data, velocity)
+    n_layers = int(lay.max()) + 1 if len(lay) else 1
+    tags = {name: n_layers + 1 + i for i, name in enumerate(groups)}
+    pts = np.array(mesh.points, dtype=np.float64)
+    tri = np.asarray(mesh.triangles, dtype=np.int64)
+    if z_up:  # y = -depth mirrors the mesh: keep the triangles counter-clockwise in (x, y)
+        pts[:, 1] = -pts[:, 1]
+        tri = tri[:, [0, 2, 1]]
+    return FileMesh(pts, tri, lay, groups, tags, extra)
 
 
 def write_mesh(
@@ -103,61 +153,62 @@ def write_mesh(
     curve_edges: Mapping[str, Int[np.ndarray, "k 2"]] | None = None,
     cell_data: Mapping[str, np.ndarray] | None = None,
     file_format: str | None = None,
+    velocity: Float[np.ndarray, " m"] | None = None,
+    z_up: bool = False,
+    boundary: Mapping[str, Int[np.ndarray, "k 2"]] | None = None,
 ) -> None:
-    """Write a mesh with its layer tags and curve edge groups (see the module notes). Host.
+    """Write a mesh with its layer tags, line groups and cell data (see the module notes). Host.
 
     The format follows the extension (``.msh``: Gmsh 2.2, which Firedrake reads; ``.vtu``;
-    ``.xdmf``), or ``file_format``: ``"gmsh22"`` or ``"gmsh"`` / ``"gmsh41"`` (4.1),
-    ``"vtu"``, ``"xdmf"``. ``curve_edges`` maps a curve name to its (k, 2) mesh edges.
+    ``.xdmf``: two files for dolfinx), or ``file_format``: ``"gmsh22"`` or ``"gmsh"`` /
+    ``"gmsh41"`` (4.1), ``"vtu"``, ``"xdmf"``. ``curve_edges`` and ``boundary`` map a name
+    to its (k, 2) mesh edges (``boundary``: e.g. `boundary_groups`), written as named line
+    groups, the boundary groups after the curves; ``velocity``: (m,) per triangle (e.g.
+    `element_velocity`), the cell data ``velocity``. Axes: x right, z = depth down, written
+    as y = z; ``z_up=True`` writes y = -depth (a y-up view shows the model upright).
+    The file appears whole or not at all (written to a temporary file, then renamed).
     """
-    import meshio
-
     path = os.fspath(path)
     fmt = mesh_format(path, file_format)
-    lay, edges, extra = _check(mesh, layer, curve_edges, cell_data)
-    tri = np.asarray(mesh.triangles, dtype=np.int64)
-    n_layers = int(lay.max()) + 1 if len(lay) else 1
-    curve_tag = {name: n_layers + 1 + i for i, name in enumerate(edges)}
-
-    if fmt == "gmsh41":
-        _write_gmsh41(path, mesh, lay, edges, curve_tag)
+    fm = _file_mesh(mesh, layer, curve_edges, boundary, cell_data, velocity, bool(z_up))
+    check_folder(path)
+    if fmt == "xdmf":
+        write_xdmf(path, fm, _quality(mesh))
         return
-    if fmt == "gmsh22":
-        cells = [("triangle", tri)] + [("line", e) for e in edges.values()]
-        phys = [lay + 1] + [np.full(len(e), curve_tag[n], dtype=np.int64) for n, e in edges.items()]
-        field_data = {f"layer_{k}": np.array([k + 1, 2]) for k in np.unique(lay).tolist()}
-        field_data.update({n: np.array([curve_tag[n], 1]) for n in edges})
-        data = {"gmsh:physical": phys, "gmsh:geometrical": [p.copy() for p in phys]}
-        for name, v in extra.items():
-            data[name] = [v] + [np.zeros((len(e),) + v.shape[1:], dtype=v.dtype) for e in edges.values()]
-        m = meshio.Mesh(_points3(mesh), cells, cell_data=data, field_data=field_data)
-        meshio.write(path, m, file_format="gmsh22", binary=False)
-        return
+    with atomic_path(path) as tmp:
+        if fmt == "vtu":
+            _write_vtu(tmp, fm, _quality(mesh))
+        else:
+            (write_gmsh22 if fmt == "gmsh22" else write_gmsh41)(tmp, fm)
 
+
+def _quality(mesh: Mesh) -> dict[str, np.ndarray]:
     from ._quality import triangle_quality
 
     tq = triangle_quality(mesh)
-    cells = [("triangle", tri)] + [("line", e) for e in edges.values()]
-    minus = [np.full(len(e), -1, dtype=np.int64) for e in edges.values()]
-    nan = [np.full(len(e), np.nan) for e in edges.values()]
-    data = {
-        "layer": [lay] + minus,
-        "q": [tq["q"]] + nan,
-        "di": [tq["di"]] + nan,
-        "curve": [np.full(len(tri), -1, dtype=np.int64)]
-        + [np.full(len(e), i, dtype=np.int64) for i, e in enumerate(edges.values())],
-    }
-    for name, v in extra.items():
+    return {"q": np.asarray(tq["q"]), "di": np.asarray(tq["di"])}
+
+
+def _write_vtu(path: str, fm: FileMesh, quality: dict[str, np.ndarray]) -> None:
+    """VTU through meshio: triangles then one line block per group; cell data ``layer``,
+    ``q``, ``di``, the extras (NaN or -1 on the lines) and ``curve`` (the group's index,
+    -1 on the triangles); the group names as the field data ``curve_names``."""
+    import meshio
+
+    cells = [("triangle", fm.triangles)] + [("line", e) for e in fm.groups.values()]
+    sizes = [len(e) for e in fm.groups.values()]
+    data = {"layer": [fm.layer] + [np.full(k, -1, dtype=np.int64) for k in sizes]}
+    for name, v in {**quality, **fm.cell_data}.items():
         fill = np.nan if np.issubdtype(v.dtype, np.floating) else -1
-        data[name] = [v] + [np.full((len(e),) + v.shape[1:], fill, dtype=v.dtype) for e in edges.values()]
-    field_data = {"curve_names": np.frombuffer(json.dumps(list(edges)).encode(), dtype=np.uint8).copy()}
-    m = meshio.Mesh(_points3(mesh), cells, cell_data=data, field_data=field_data)
-    try:
-        meshio.write(path, m, file_format=fmt)
-    except ModuleNotFoundError as err:  # meshio's XDMF writer needs h5py
-        raise ImportError(f"writing {path} ({fmt}) needs {err.name}: pip install {err.name}") from err
-    if fmt == "vtu" and edges:
-        _add_vtu_field_data(path, "curve_names", field_data["curve_names"])
+        data[name] = [v] + [np.full((k,) + v.shape[1:], fill, dtype=v.dtype) for k in sizes]
+    data["curve"] = [np.full(len(fm.triangles), -1, dtype=np.int64)] + [
+        np.full(k, i, dtype=np.int64) for i, k in enumerate(sizes)
+    ]
+    names = np.frombuffer(json.dumps(list(fm.groups)).encode(), dtype=np.uint8).copy()
+    points = np.column_stack([fm.points, np.zeros(len(fm.points))])
+    meshio.write(path, meshio.Mesh(points, cells, cell_data=data), file_format="vtu")
+    if fm.groups:
+        _add_vtu_field_data(path, "curve_names", names)
 
 
 def _add_vtu_field_data(path: str, name: str, data: np.ndarray) -> None:
@@ -176,51 +227,31 @@ def _add_vtu_field_data(path: str, name: str, data: np.ndarray) -> None:
         f.write(text.replace(head, head + block, 1))
 
 
-def _write_gmsh41(path: str, mesh: Mesh, lay: np.ndarray, edges: dict, curve_tag: dict) -> None:
-    """ASCII Gmsh 4.1: one surface entity per layer, one curve entity per curve, all nodes in
-    one block (in order, tags 1..n) on the first surface. Host."""
-    pts = _points3(mesh)
-    layers = np.unique(lay).tolist() or [0]
-    blocks = []  # (dim, entity tag, element type, elements)
-    for k in layers:
-        blocks.append((2, k + 1, 2, np.asarray(mesh.triangles, dtype=np.int64)[lay == k]))
-    for i, (name, e) in enumerate(edges.items()):
-        blocks.append((1, i + 1, 1, e))
+def meshio_read(path: str):
+    """meshio.read, except that meshio 5.3 cannot read a Gmsh 2.2 file with $ElementData
+    (its reader splits the data by the length of (type, cells) tuples): such a file is
+    read from a copy without those sections."""
+    import tempfile
 
-    def bbox(elems):
-        if len(elems) == 0:
-            return "0 0 0 0 0 0"
-        p = pts[np.unique(elems)]
-        lo, hi = p.min(axis=0), p.max(axis=0)
-        return " ".join(repr(float(v)) for v in (*lo, *hi))
+    import meshio
 
-    out = ["$MeshFormat", "4.1 0 8", "$EndMeshFormat", "$PhysicalNames"]
-    out.append(str(len(layers) + len(edges)))
-    out += [f'2 {k + 1} "layer_{k}"' for k in layers]
-    out += [f'1 {curve_tag[n]} "{n}"' for n in edges]
-    out += ["$EndPhysicalNames", "$Entities", f"0 {len(edges)} {len(layers)} 0"]
-    for i, (name, e) in enumerate(edges.items()):
-        out.append(f"{i + 1} {bbox(e)} 1 {curve_tag[name]} 0")
-    for k in layers:
-        out.append(f"{k + 1} {bbox(blocks[layers.index(k)][3])} 1 {k + 1} 0")
-    out += ["$EndEntities", "$Nodes", f"1 {len(pts)} 1 {len(pts)}", f"2 {layers[0] + 1} 0 {len(pts)}"]
-    out += [str(i) for i in range(1, len(pts) + 1)]
-    out += [f"{x!r} {z!r} 0" for x, z in mesh.points.tolist()]
-    n_el = sum(len(b[3]) for b in blocks)
-    out += ["$EndNodes", "$Elements", f"{len(blocks)} {n_el} 1 {max(n_el, 1)}"]
-    tag = 1
-    for dim, etag, etype, elems in blocks:
-        out.append(f"{dim} {etag} {etype} {len(elems)}")
-        for row in elems.tolist():
-            out.append(" ".join(str(v) for v in (tag, *(r + 1 for r in row))))
-            tag += 1
-    out.append("$EndElements")
-    with open(path, "w") as f:
-        f.write("\n".join(out) + "\n")
+    try:
+        return meshio.read(path)
+    except ValueError as err:
+        if not path.lower().endswith(".msh") or "Incompatible cell data" not in str(err):
+            raise
+    text = re.sub(r"\$ElementData\n.*?\$EndElementData\n", "", Path(path).read_text(), flags=re.S)
+    with tempfile.TemporaryDirectory() as tmp:
+        plain = os.path.join(tmp, "plain.msh")
+        Path(plain).write_text(text)
+        return meshio.read(plain)
 
 
-def read_mesh(path) -> tuple[Mesh, np.ndarray | None, dict[str, np.ndarray]]:
+def read_mesh(path, *, z_up: bool = False) -> tuple[Mesh, np.ndarray | None, dict[str, np.ndarray]]:
     """Read what `write_mesh` wrote: ``(mesh, layer or None, curve_edges)``. Host.
+
+    ``curve_edges`` holds every line group (curves and boundary groups; for XDMF, those
+    of the facets file beside it). ``z_up=True``: the file's y is -depth (written so).
 
     Also reads other Gmsh/VTU/XDMF files: ``layer`` is None when the triangles carry no
     physical tags (Gmsh) or no ``layer`` cell data (VTU/XDMF); Gmsh line groups without a
@@ -232,10 +263,12 @@ def read_mesh(path) -> tuple[Mesh, np.ndarray | None, dict[str, np.ndarray]]:
     if not os.path.isfile(path):
         raise MeshoptError(f"mesh file not found: {path}")
     try:
-        m = meshio.read(path)
+        m = meshio_read(path)
     except meshio.ReadError as err:  # an unknown extension or a malformed file
         raise MeshoptError(f"{path}: cannot read the mesh file: {err}") from None
-    points = np.asarray(m.points)[:, :2]
+    points = np.array(m.points)[:, :2]
+    if z_up:
+        points[:, 1] = -points[:, 1]
     tri_blocks = [i for i, c in enumerate(m.cells) if c.type == "triangle"]
     if not tri_blocks or not sum(len(m.cells[i].data) for i in tri_blocks):
         raise MeshoptError(f"{path}: the file has no triangle cells")
@@ -275,6 +308,8 @@ def read_mesh(path) -> tuple[Mesh, np.ndarray | None, dict[str, np.ndarray]]:
                     name = names[c] if c < len(names) else f"curve_{c}"
                     e = m.cells[i].data[ids == c].astype(np.int64)
                     curve_edges[name] = np.vstack([curve_edges[name], e]) if name in curve_edges else e
+    if path.lower().endswith(".xdmf") and not curve_edges:
+        curve_edges = read_facets(path)
     return mesh, layer, curve_edges
 
 

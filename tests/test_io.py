@@ -6,7 +6,7 @@ import json
 
 from meshopt_jax._curves import Curve
 from meshopt_jax._errors import MeshoptError
-from meshopt_jax._io import mesh_format, read_curves, read_mesh, write_curves, write_mesh
+from meshopt_jax._io import mesh_format, meshio_read, read_curves, read_mesh, write_curves, write_mesh
 from meshopt_jax._mesh import Mesh
 
 
@@ -61,7 +61,7 @@ def test_gmsh_physical_groups(tmp_path):
         write_mesh(path, mesh, layer=layer, curve_edges=edges, file_format=fmt)
         assert open(path).readline().strip() == "$MeshFormat"
         assert open(path).read().split("\n")[1].startswith("2.2" if fmt == "gmsh22" else "4.1")
-        m = meshio.read(path)
+        m = meshio_read(str(path))  # meshio.read, past meshio 5.3's $ElementData bug in 2.2
         assert {k: v.tolist() for k, v in m.field_data.items()} == {
             "layer_0": [1, 2], "layer_1": [2, 2], "interface": [3, 1], "topography": [4, 1]
         }

@@ -1,0 +1,118 @@
+"""What a wave solver needs beside the triangles: the domain boundary in named groups
+(free surface, absorbing sides) and a velocity per element. Host NumPy.
+
+`boundary_groups` cuts the domain curve at its corners (vertices where it turns by more
+than ``angle`` degrees, `Curve.corners`) into sides, numbered in the curve's order from
+its first corner; each domain edge goes to the side of the curve segment its midpoint
+projects onto. By default a side is ``free_surface`` when its mean outward normal
+(length-weighted, pointing out of the mesh) points up within 45 degrees, n_z < -|n_x|
+(z is depth, so up is -z): the topography or sea surface at the top; every other side is
+``absorbing``. ``names`` gives each side its own name instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from jaxtyping import Float, Int
+
+from ._curves import Curve
+from ._errors import MeshoptError
+from ._mesh import Mesh
+
+__all__ = ["boundary_groups", "element_velocity", "edge_normals"]
+
+
+def edge_normals(mesh: Mesh, edges: Int[np.ndarray, "k 2"], what: str = "edges") -> Float[np.ndarray, "k 2"]:
+    """Outward unit normals (x, z) of mesh edges, pointing away from the triangle that
+    holds each edge (for a boundary edge: out of the mesh). `MeshoptError` naming
+    ``what`` for an edge that is not an edge of the mesh."""
+    tri = np.asarray(mesh.triangles, dtype=np.int64)
+    n = max(mesh.n_points, 1)
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ends = np.concatenate([np.c_[a, b], np.c_[b, c], np.c_[c, a]])
+    third = np.concatenate([c, a, b])
+    key = np.sort(ends, axis=1) @ np.array([n, 1])
+    order = np.argsort(key, kind="stable")
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    want = np.sort(e, axis=1) @ np.array([n, 1])
+    pos = np.searchsorted(key[order], want)
+    found = (pos < len(key)) & (key[order][np.minimum(pos, len(key) - 1)] == want)
+    if not found.all():
+        k = int(np.flatnonzero(~found)[0])
+        raise MeshoptError(f"{what}: edge {k} {e[k].tolist()} is not an edge of the mesh")
+    opposite = third[order][pos]
+    p, q, r = mesh.points[e[:, 0]], mesh.points[e[:, 1]], mesh.points[opposite]
+    d = q - p
+    normal = np.c_[d[:, 1], -d[:, 0]] / np.linalg.norm(d, axis=1)[:, None]
+    inward = np.sum(normal * (r - p), axis=1) > 0
+    normal[inward] *= -1
+    return normal
+
+
+def _sides(curve: Curve, mids: np.ndarray, angle: float) -> tuple[np.ndarray, int]:
+    """Side index of each point (projected onto the curve) and the number of sides."""
+    corners = np.sort(curve.corners(angle))
+    segment = curve.project(mids).segment
+    if len(corners) == 0:
+        return np.zeros(len(mids), dtype=np.int64), 1
+    side = np.searchsorted(corners, segment, side="right") - 1
+    side[side < 0] = len(corners) - 1  # before the first corner: the side that wraps round
+    return side.astype(np.int64), len(corners)
+
+
+def boundary_groups(
+    mesh: Mesh,
+    domain_curve: Curve,
+    domain_edges: Int[np.ndarray, "k 2"],
+    names: Sequence[str] | None = None,
+    *,
+    angle: float = 30.0,
+) -> dict[str, Int[np.ndarray, "g 2"]]:
+    """The domain boundary split into named groups of edges (see the module notes). Host.
+
+    ``domain_curve``: the closed curve that bounds the mesh; ``domain_edges``: its (k, 2)
+    mesh edges (``result.curve_edges["domain"]``). ``names``: one name per side, in the
+    curve's order from its first corner (turn > ``angle`` degrees; with no corner, the
+    whole curve is one side); sides with the same name form one group. Returns name ->
+    (g, 2) int64 edges in the order of ``domain_edges``, groups in the order of first
+    appearance (default: ``free_surface`` first, then ``absorbing``); empty groups left out.
+    """
+    if not isinstance(domain_curve, Curve) or not domain_curve.closed:
+        raise MeshoptError("domain_curve must be the closed Curve that bounds the domain")
+    edges = np.asarray(domain_edges, dtype=np.int64).reshape(-1, 2)
+    if len(edges) == 0:
+        raise MeshoptError("domain_edges is empty: give the mesh edges along the domain curve")
+    normal = edge_normals(mesh, edges, "domain_edges")
+    p, q = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
+    side, n_sides = _sides(domain_curve, 0.5 * (p + q), angle)
+    if names is None:
+        length = np.linalg.norm(q - p, axis=1)
+        name_of = []
+        for s in range(n_sides):
+            mean = (normal[side == s] * length[side == s, None]).sum(axis=0)
+            name_of.append("free_surface" if mean[1] < -abs(mean[0]) else "absorbing")
+        first = {"free_surface": 0, "absorbing": 1}
+        order = sorted(set(name_of), key=first.get)
+    else:
+        name_of = [names] if isinstance(names, str) else list(names)
+        if len(name_of) != n_sides or not all(isinstance(n, str) and n for n in name_of):
+            corners = domain_curve.points[np.sort(domain_curve.corners(angle))].tolist()
+            raise MeshoptError(
+                f"names must give {n_sides} non-empty names, one per side of the domain curve "
+                f"(cut at its corners {corners}), got {list(names)!r}"
+            )
+        order = list(dict.fromkeys(name_of))
+    label = np.array(name_of, dtype=object)[side]
+    out = {n: edges[label == n] for n in order}
+    return {n: e for n, e in out.items() if len(e)}
+
+
+def element_velocity(mesh: Mesh, model) -> Float[np.ndarray, " m"]:
+    """The velocity model at each triangle's centroid (bilinear, `VelocityModel.sample`),
+    (m,) float64 in m/s: the per-element velocity a solver takes. Host."""
+    if not hasattr(model, "sample"):
+        raise MeshoptError(f"model must be a VelocityModel, got {type(model).__name__}")
+    centroids = np.asarray(mesh.points)[np.asarray(mesh.triangles)].mean(axis=1)
+    return np.asarray(model.sample(centroids), dtype=np.float64)
