@@ -57,11 +57,11 @@ def optimize(
     options = _options(options)
     domain, curves = check_inputs(model, curves)
     size = resolve_size(model, scaleref, size)
-    problem = Problem.build(mesh, curves, domain, size, options, progress)
     if fixed is None:
         fixed = mesh.fixed if mesh.fixed is not None else mesh.boundary_vertices()
     if np.shape(fixed) != (mesh.n_points,):
         raise MeshoptError(f"fixed must be a ({mesh.n_points},) bool mask of the mesh's vertices, got shape {np.shape(fixed)}")
+    problem = Problem.build(mesh, curves, domain, size, options, progress)
     state = MeshState(mesh.points, np.asarray(mesh.triangles), np.asarray(fixed, bool),
                       slide_bucket=problem.initial_slide_bucket())
     records: list[SolveRecord] = []
