@@ -129,7 +129,7 @@ def test_bad_input_gives_one_line_and_status_2(small_files, tmp_path, capsys):
         (["run", "model1", "--max-rounds", "0", *out], "--max-rounds must be an integer >= 1, got 0"),
         (["run", *vel, "--water-velocity", "-5", "--scaleref", "15", *out], "--water-velocity must be a finite number > 0"),
         (["run", *vel, "--spacing", "0", "10", "--scaleref", "15", *out], "--spacing must be a finite number > 0"),
-        (["run", "model1", "-o", str(tmp_path / "x.stl")], "unknown mesh file type '.stl'"),
+        (["run", "model1", "-o", str(tmp_path / "x.stl")], "unknown file type '.stl'"),
         (["quality", str(tmp_path / "lines.msh"), "--model", "model1"], "lines.msh: the file has no triangle cells"),
         (["quality", str(tmp_path / "none.msh"), "--model", "model1"], "mesh file not found"),
     ]

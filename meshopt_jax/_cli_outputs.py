@@ -1,0 +1,62 @@
+"""The files ``meshopt-jax run`` writes after the mesh is made (host): the mesh file (with
+the per-element velocity and the boundary groups), the SPECFEM2D folder, the pictures.
+Every path was checked before the run (``_cli_args.check_outputs``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["write_solver_files", "write_pictures"]
+
+
+def _solver_data(problem, result) -> dict:
+    """The velocity per triangle and the boundary groups of the domain curve's edges
+    (free surface and absorbing sides) that every written file carries."""
+    from ._boundary import boundary_groups, element_velocity
+
+    domain = problem.domain
+    name = domain.label(list(problem.curves).index(domain))
+    return {
+        "velocity": element_velocity(result.mesh, problem.model),
+        "boundary": boundary_groups(result.mesh, domain, result.curve_edges[name]),
+    }
+
+
+def write_solver_files(args, problem, result) -> list[str]:
+    """The mesh file (``-o``, ``--format``, ``--z-up``) and the ``--specfem`` folder; the paths written."""
+    from ._io import write_mesh
+    from ._specfem import write_specfem2d
+
+    data = _solver_data(problem, result)
+    write_mesh(Path(args.output), result.mesh, layer=result.layer, curve_edges=result.curve_edges,
+               file_format=args.format, z_up=bool(args.z_up), **data)
+    written = [str(args.output)]
+    if args.specfem:
+        write_specfem2d(Path(args.specfem), result.mesh, layer=result.layer, **data)
+        written.append(str(args.specfem))
+    return written
+
+
+def write_pictures(args, problem, result) -> list[str]:
+    """``--plot`` (the mesh over the velocity model) and ``--plot-quality`` (histograms)."""
+    if not (args.plot or args.plot_quality):
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no window
+    import matplotlib.pyplot as plt
+
+    from ._plotting import plot_histograms, plot_mesh
+
+    written = []
+    if args.plot:
+        fig = plot_mesh(result.mesh, problem.model, problem.curves).figure
+        fig.savefig(args.plot, dpi=150, bbox_inches="tight")
+        plt.close(fig)
+        written.append(args.plot)
+    if args.plot_quality:
+        fig = plot_histograms(result.mesh, problem.size)[0].figure
+        fig.savefig(args.plot_quality, dpi=120, bbox_inches="tight")
+        plt.close(fig)
+        written.append(args.plot_quality)
+    return written

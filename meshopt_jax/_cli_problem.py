@@ -1,0 +1,194 @@
+"""The command line's problem (host): the model, curves and size field from the flags,
+checked before the run in the words of the flags; the expected size and duration.
+
+Errors name what the user typed (``--spacing``, ``--transpose``, ``--scaleref``,
+``--allow-large``), not the Python keywords behind them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ._cli_args import positive
+from ._curves import Curve, domain_curve
+from ._errors import MeshoptError
+from ._sizing import SizeField, VelocityModel, expected_triangles, size_field
+
+__all__ = ["CliProblem", "load_problem", "check_size", "announce", "rough_seconds", "MIN_TRIANGLES"]
+
+#: fewer expected triangles in the domain than this is refused: no mesh worth the name
+MIN_TRIANGLES = 50
+
+#: rough wall time of a main-job run on 2 shared cores: a fixed part (imports, JAX
+#: compilation, the host work of a small mesh) and a part per triangle at the default step
+#: budget of 200. Fitted to the end-to-end table of benchmarks/RESULTS.md (model2: 1e4
+#: triangles 8.7 s, 1e5 38.0 s, 1e6 261 s) and a 1,590-triangle run of model2 (9.8 s).
+SECONDS_FIXED, SECONDS_PER_TRIANGLE, BUDGET_OF_RATE = 8.0, 2.5e-4, 200
+
+# Python keywords in the library's messages -> the flags a command-line user types
+_FLAG_WORDS = (
+    ("give spacing=(dx, dz) in metres", "give --spacing DX DZ (metres)"),
+    ("use VelocityModel.from_array(vp, spacing, water_velocity=1500.0) to fill them", "pass --water-velocity 1500 to fill them"),
+    ("water_velocity must", "--water-velocity must"),
+    ("pass allow_large=True", "pass --allow-large"),
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class CliProblem:
+    """What ``run`` and ``quality`` mesh or score; ``size_flag`` names the flag that set the size."""
+
+    model: VelocityModel
+    curves: tuple[Curve, ...]
+    size: SizeField
+    name: str
+    size_flag: str
+    scaleref: float | None
+
+    @property
+    def domain(self) -> Curve:
+        return domain_curve(self.curves)
+
+
+def _flag_words(err: MeshoptError) -> MeshoptError:
+    msg = str(err)
+    for words, flag in _FLAG_WORDS:
+        msg = msg.replace(words, flag)
+    return MeshoptError(msg)
+
+
+def _read_velocity(args) -> VelocityModel:
+    path = Path(args.velocity)
+    if not path.exists():
+        raise MeshoptError(f"velocity file not found: {path}")
+    if path.suffix.lower() in (".npy", ".segy", ".sgy") and not args.spacing:
+        raise MeshoptError(f"--velocity {path}: give --spacing DX DZ (metres); a {path.suffix} file does not store it")
+    try:
+        return VelocityModel.from_file(path, spacing=tuple(args.spacing) if args.spacing else None,
+                                       water_velocity=args.water_velocity, transpose=args.transpose)
+    except MeshoptError as err:
+        raise _flag_words(err) from None
+    except ValueError as err:  # np.load on a file that is not an array
+        raise MeshoptError(f"--velocity {path}: not a readable {path.suffix} file ({err})") from None
+
+
+def _check_inside(model: VelocityModel, curves, transposed: bool) -> None:
+    """Every curve inside the model; a hint at --transpose when the transposed grid would hold them."""
+    for c in curves:
+        try:
+            c.check_inside(model)
+        except MeshoptError as err:
+            flipped = VelocityModel(model.vp.T, model.spacing, model.origin)
+            fits = all(bool(flipped.contains(k.points).all()) for k in curves)
+            hint = ("; the grid is read as vp[iz, ix] (rows are depth): is it stored as vp[ix, iz]? "
+                    + ("drop --transpose" if transposed else "pass --transpose")) if fits else ""
+            raise MeshoptError(f"{err}{hint}") from None
+
+
+def _model_and_curves(args):
+    from . import _examples as examples
+    from ._io import read_curves
+
+    positive(args.water_velocity, "--water-velocity", "m/s")
+    for v in args.spacing or ():
+        positive(v, "--spacing", "metres")
+    model_name = getattr(args, "model", None)
+    if args.velocity:
+        if model_name:
+            raise MeshoptError("give either a built-in MODEL or --velocity, not both")
+        if not args.curves:
+            raise MeshoptError("--velocity needs --curves FILE (the domain curve at least)")
+        model = _read_velocity(args)
+        return model, tuple(read_curves(args.curves)), Path(args.velocity).stem, None
+    if args.transpose or args.spacing or args.water_velocity is not None:
+        raise MeshoptError("--transpose, --spacing and --water-velocity apply to --velocity FILE, not a built-in model")
+    ex = examples.load(model_name or "model2")
+    curves = tuple(read_curves(args.curves)) if args.curves else tuple(ex.curves)
+    return ex.model, curves, ex.name, ex.scaleref
+
+
+def _size(args, model, scaleref) -> tuple[SizeField, str, float | None]:
+    for flag, unit in (("--hmin", "metres"), ("--hmax", "metres"), ("--grade", "metres per metre")):
+        positive(getattr(args, flag[2:]), flag, unit)
+    if args.hmin is not None and args.hmax is not None and args.hmin > args.hmax:
+        raise MeshoptError(f"--hmin {args.hmin:g} is larger than --hmax {args.hmax:g}")
+    clamp = dict(hmin=args.hmin, hmax=args.hmax, grade=args.grade)
+    if args.frequency is not None or args.per_wavelength is not None:
+        if args.frequency is None or args.per_wavelength is None:
+            raise MeshoptError("--frequency and --per-wavelength go together")
+        if args.scaleref is not None:
+            raise MeshoptError("give either --scaleref or --frequency with --per-wavelength, not both")
+        positive(args.frequency, "--frequency", "Hz")
+        positive(args.per_wavelength, "--per-wavelength", "elements")
+        field = size_field(model, frequency=args.frequency, per_wavelength=args.per_wavelength, **clamp)
+        return field, "--frequency / --per-wavelength", None
+    if args.scaleref is not None:
+        scaleref = args.scaleref
+    if scaleref is None:
+        raise MeshoptError("give --scaleref S or --frequency F --per-wavelength N for a velocity file")
+    if not (math.isfinite(scaleref) and scaleref > 0):
+        raise MeshoptError(f"--scaleref must be > 0 metres, got {scaleref:g}")
+    return size_field(model, scaleref=scaleref, **clamp), "--scaleref", scaleref
+
+
+def load_problem(args) -> CliProblem:
+    """The model, curves and size field of ``run`` or ``quality``; MeshoptError naming the flag."""
+    model, curves, name, scaleref = _model_and_curves(args)
+    domain_curve(curves)  # a closed curve first of all
+    _check_inside(model, curves, bool(args.transpose))
+    size, flag, scaleref = _size(args, model, scaleref)
+    return CliProblem(model, curves, size, name, flag, scaleref)
+
+
+def _padded_corners(domain: Curve, size: SizeField) -> np.ndarray:
+    """The box the initial mesh covers with its default padding (twice the largest scl on
+    every side, as ``initial_mesh`` pads)."""
+    lo, hi = domain.points.min(axis=0), domain.points.max(axis=0)
+    g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 201), np.linspace(lo[1], hi[1], 201)), -1).reshape(-1, 2)
+    pad = 2.0 * float(size.sample(g).max())
+    (x0, z0), (x1, z1) = lo - pad, hi + pad
+    return np.array([[x0, z0], [x1, z0], [x1, z1], [x0, z1]])
+
+
+def _suggest(problem: CliProblem, count: float, target: float) -> str:
+    if problem.scaleref is None:
+        return ""
+    return f" (about --scaleref {problem.scaleref * math.sqrt(count / target):.3g} gives {target:,.0f})"
+
+
+def check_size(problem: CliProblem, options) -> float:
+    """The expected triangle count in the domain, refused below MIN_TRIANGLES or (with the
+    padding the initial mesh adds) above the limit without --allow-large."""
+    inside = expected_triangles(problem.size, problem.domain.points)
+    flag = problem.size_flag
+    if not inside >= MIN_TRIANGLES:
+        raise MeshoptError(
+            f"{flag} gives about {inside:,.0f} triangles in the domain, fewer than {MIN_TRIANGLES}: "
+            f"lower {flag.split(' /')[0]} for a finer mesh{_suggest(problem, inside, 1000)}")
+    padded = expected_triangles(problem.size, _padded_corners(problem.domain, problem.size))
+    limit = options.initial.max_triangles
+    if padded > limit and not options.initial.allow_large:
+        raise MeshoptError(
+            f"{flag} gives about {inside:,.0f} triangles in the domain ({padded:,.0f} with the padding around it), "
+            f"more than the limit of {limit:,.0f}: raise {flag.split(' /')[0]} for a coarser mesh"
+            f"{_suggest(problem, padded, limit / 2)}, or pass --allow-large if you mean it")
+    return inside
+
+
+def rough_seconds(triangles: float, options) -> float:
+    """A rough wall time of the main job (see SECONDS_PER_TRIANGLE), scaled by the step budget."""
+    budget = options.solve.steps(options.polish.snap)
+    return SECONDS_FIXED + SECONDS_PER_TRIANGLE * triangles * budget / BUDGET_OF_RATE
+
+
+def announce(problem: CliProblem, options) -> str:
+    """The line printed before the run: what, how many triangles, roughly how long."""
+    n = expected_triangles(problem.size, problem.domain.points)
+    secs = rough_seconds(n, options)
+    took = f"{secs:.0f} s" if secs < 120 else f"{secs / 60:.0f} min"
+    return (f"meshing {problem.name}: about {n:,.0f} triangles, {len(problem.curves)} curve{'' if len(problem.curves) == 1 else 's'}; roughly {took} "
+            f"on 2 cores ({options.solve.solver}, {options.energy.gradient} gradient)")
