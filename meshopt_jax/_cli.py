@@ -1,8 +1,9 @@
 """The command line, ``meshopt-jax`` (host).
 
 Exit status: 0 when the mesh is made and its status is "ok"; 1 when the mesh is written
-but the optimiser's status is not "ok", or the mesh is degenerate (the status goes to
-stderr: the file holds the best valid mesh, not a converged one); 2 for bad input: every
+but the optimiser's status is not "ok" (the status goes to stderr: the file holds the
+best valid mesh, not a converged one), or the mesh is degenerate (fewer than 10
+triangles or an inverted one: nothing is written); 2 for bad input: every
 failure the user can cause (a missing or unreadable file, an unknown model, a NaN
 velocity, a curve outside the model, a flag out of range, an output folder that does not
 exist, a size that gives too few or too many triangles) raises `MeshoptError` or a
@@ -69,11 +70,14 @@ def _cmd_run(args) -> int:
         result = meshopt_jax.mesh_model(problem.model, problem.curves, size=problem.size, options=options,
                                         progress=display)
         display.close()
-        status = result.status if result.status != "ok" else (_degenerate(result.mesh) or "ok")
+        degenerate = _degenerate(result.mesh)
+        if degenerate:  # never handed out, whatever the optimiser's status
+            print(f"meshopt-jax: {degenerate}: nothing written", file=sys.stderr)
+            return 1
         written = _write_outputs(args, problem, result)
         display.line(f"{'finished':<22} {time.perf_counter() - t0:.1f} s; wrote {', '.join(written)}")
-    if status != "ok":
-        print(f"meshopt-jax: status {status}: {args.output} holds the best valid mesh, not a converged one",
+    if result.status != "ok":
+        print(f"meshopt-jax: status {result.status}: {args.output} holds the best valid mesh, not a converged one",
               file=sys.stderr)
         return 1
     return 0

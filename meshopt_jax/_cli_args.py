@@ -38,7 +38,7 @@ curves file (JSON): a list of objects, one per curve, in metres (x right, z = de
 The first closed curve bounds the domain; open ones are interfaces or faults.
 
 exit status: 0 done; 1 mesh written but the optimiser's status is not ok, or the mesh is
-degenerate (on stderr); 2 bad input (one line on stderr); 130 interrupted (Ctrl-C).
+degenerate and not written (on stderr); 2 bad input (one line on stderr); 130 interrupted (Ctrl-C).
 """
 
 #: the built-in models as ``meshopt-jax examples`` lists them, without loading them (which
@@ -115,10 +115,10 @@ def check_output_file(path: str, flag: str, types) -> None:
     """MeshoptError naming ``flag`` unless ``path`` can be written: a known type (``types``,
     None: any), an existing writable folder, not a folder itself, not a read-only file."""
     p = Path(path)
-    if types is not None and p.suffix.lower() not in types:
-        raise MeshoptError(f"{flag} {path}: unknown file type {p.suffix.lower()!r}; use {', '.join(types)}")
     if p.is_dir():
         raise MeshoptError(f"{flag} {path}: is a folder, not a file")
+    if types is not None and p.suffix.lower() not in types:
+        raise MeshoptError(f"{flag} {path}: unknown file type {p.suffix.lower()!r}; use {', '.join(types)}")
     _writable_folder(p.parent, flag, path)
     if p.exists() and not os.access(p, os.W_OK):
         raise MeshoptError(f"{flag} {path}: the file exists and is not writable")

@@ -54,7 +54,7 @@ def test_run_writes_mesh_picture_and_report(small_files, capsys):
     argv = _small_argv(d, scaleref, "-o", str(d / "m.msh"), "--plot", str(d / "m.png"), "--report", str(d / "r.json"))
     assert cli.main(argv) == 0
     mesh, layer, edges = read_mesh(d / "m.msh")
-    assert mesh.n_triangles > 100 and set(edges) == {"domain", "horizon"}
+    assert mesh.n_triangles > 100 and {"domain", "horizon", "free_surface"} <= set(edges)
     assert sorted(set(layer.tolist())) == [0, 1]
     assert (d / "m.png").stat().st_size > 10_000
     report = json.loads((d / "r.json").read_text())
@@ -228,3 +228,187 @@ def test_console_script_figures(tmp_path):
     assert {"fig5-2_initial.png", "fig5-6_stage1_free.png", "fig5-7_stage1_fixed.png", "fig5-8_stage2.png",
             "fig5-9_trimmed.png", "conforming.png", "fig5-12_5-13_model2_weights.png", "fig5-14_5-15_zigzag.png"} <= names
     assert all(p.parent == tmp_path / "fig" and p.stat().st_size > 10_000 for p in written)
+
+
+# ----------------------------------------------------------------------------- issue 22: fail early, progress, rough edges
+
+
+def test_help_examples_and_argument_errors_import_no_jax():
+    code = (
+        "import sys, meshopt_jax._cli as c\n"
+        "for argv in (['--help'], ['run', '--help'], ['run', '--seed', '-1'], ['run', '-o', '/nonexistent/x.msh'], ['examples']):\n"
+        "    try:\n"
+        "        c.main(argv)\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "print('JAX', 'jax' in sys.modules, 'meshio' in sys.modules, 'optimistix' in sys.modules, file=sys.stderr)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.stderr.strip().splitlines()[-1] == "JAX False False False", done.stderr
+
+
+def test_examples_table_matches_the_models():
+    from meshopt_jax import _examples as examples
+    from meshopt_jax._cli_args import EXAMPLES
+
+    assert list(EXAMPLES) == examples.names()
+    for name, (scaleref, interfaces, description) in EXAMPLES.items():
+        ex = examples.load(name)
+        assert (ex.scaleref, len(ex.interfaces), ex.description) == (scaleref, interfaces, description)
+
+
+def test_mesh_formats_agree_with_io():
+    from meshopt_jax._cli_args import MESH_FORMATS
+    from meshopt_jax._io import mesh_format
+
+    for fmt, ext in MESH_FORMATS.items():
+        assert mesh_format("m" + ext, fmt) == fmt
+        assert mesh_format("m" + ext) in MESH_FORMATS
+
+
+def test_outputs_checked_before_the_run(tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    out = str(tmp_path / "m.msh")
+    cases = [
+        (["-o", str(tmp_path / "nofolder" / "m.msh")], "-o "),
+        (["-o", str(tmp_path / "m.stl")], "unknown file type '.stl'"),
+        (["-o", out, "--plot", str(tmp_path / "nofolder" / "m.png")], "--plot "),
+        (["-o", out, "--plot", str(tmp_path / "m.gif")], "--plot "),
+        (["-o", out, "--plot-quality", str(tmp_path / "q.txt")], "--plot-quality "),
+        (["-o", out, "--report", str(tmp_path / "r.txt")], "--report "),
+        (["-o", out, "--specfem", str(tmp_path / "afile")], "--specfem "),
+        (["-o", str(tmp_path)], "is a folder"),
+        (["--scaleref", "1000", "-o", out], "fewer than 50"),
+        (["--scaleref", "0.01", "-o", out], "--allow-large"),
+        (["--hmin", "5", "--hmax", "3", "-o", out], "--hmin 5 is larger than --hmax 3"),
+        (["--grade", "-1", "-o", out], "--grade must be"),
+        (["--transpose", "-o", out], "--transpose"),
+    ]
+    for argv, text in cases:
+        code, err = _error(["run", "model2", "--max-steps", "20", *argv], capsys)
+        assert code == 2 and len(err) == 1 and text in err[0], (argv, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]  # nothing written
+
+
+def test_size_refusals_give_the_count_and_the_flag(capsys):
+    code, err = _error(["run", "model2", "--scaleref", "1000"], capsys)
+    assert code == 2 and "--scaleref gives about 1 triangles" in err[0] and "--scaleref 35" in err[0]
+    code, err = _error(["run", "model2", "--scaleref", "0.5"], capsys)
+    assert code == 2 and "more than the limit of 2,000,000" in err[0] and "--allow-large" in err[0]
+
+
+def test_own_model_flags_reach_the_size_field_and_name_the_flags(small_files, tmp_path):
+    from meshopt_jax._cli_problem import load_problem
+
+    d, scaleref = small_files
+    parse = cli.build_parser().parse_args
+    base = ["run", "--velocity", str(d / "vp.npy"), "--curves", str(d / "curves.json"), "--scaleref", str(scaleref)]
+    problem = load_problem(parse([*base, "--spacing", "10", "10", "--hmin", "12", "--hmax", "14"]))
+    assert problem.size.values.min() >= 12 - 1e-9 and problem.size.values.max() <= 14 + 1e-9
+    with pytest.raises(MeshoptError, match=r"--spacing DX DZ"):
+        load_problem(parse(base))
+    # an array stored as vp[ix, iz]: the error says --transpose, and --transpose reads it
+    vp = np.load(d / "vp.npy")
+    np.save(tmp_path / "vpT.npy", vp.T)
+    flipped = ["run", "--velocity", str(tmp_path / "vpT.npy"), "--spacing", "10", "10", "--curves",
+               str(d / "curves.json"), "--scaleref", str(scaleref)]
+    with pytest.raises(MeshoptError, match="pass --transpose"):
+        load_problem(parse(flipped))
+    assert np.array_equal(load_problem(parse([*flipped, "--transpose"])).model.vp, vp)
+    zeros = vp.copy()
+    zeros[0, 0] = 0.0
+    np.save(tmp_path / "zeros.npy", zeros)
+    with pytest.raises(MeshoptError, match="pass --water-velocity 1500"):
+        load_problem(parse(["run", "--velocity", str(tmp_path / "zeros.npy"), *base[3:], "--spacing", "10", "10"]))
+
+
+def test_degenerate_result_is_not_ok(small_files, small_result, tmp_path, monkeypatch, capsys):
+    d, scaleref = small_files
+    mesh = small_result.mesh
+    few = meshopt_jax.Mesh(mesh.points, mesh.triangles[:5])
+
+    def fake(model, curves, **kw):
+        return dataclasses.replace(small_result, mesh=few, layer=small_result.layer[:5])
+
+    monkeypatch.setattr(meshopt_jax, "mesh_model", fake)
+    code = cli.main(_small_argv(d, scaleref, "-q", "-o", str(tmp_path / "m.msh")))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and err[-1] == "meshopt-jax: degenerate mesh: 5 triangles: nothing written"
+    assert not (tmp_path / "m.msh").exists()
+
+
+def test_quality_needs_a_model_and_reads_unreadable_files_in_one_line(tmp_path):
+    readme = Path(__file__).parents[1] / "README.md"
+    done = _run_script("quality", readme)
+    assert done.returncode == 2 and done.stderr.strip().splitlines() == [
+        "meshopt-jax: error: quality needs --model NAME (a built-in model) or --velocity FILE --curves FILE"]
+    done = _run_script("quality", readme, "--model", "model2")
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1 and "README.md" in lines[0], done.stderr
+
+
+def test_version_and_broken_pipe():
+    done = _run_script("--version")
+    assert done.returncode == 0 and done.stdout.startswith("meshopt-jax ")
+    # the reader goes away before the command writes (as `| head` does)
+    proc = subprocess.Popen([_script(), "examples"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 141
+    assert "Broken pipe" not in err and "Traceback" not in err, err
+
+
+def _main_job(tmp_path, *more):
+    # model2 at 3x its scaleref and 20 steps a solve: a few seconds
+    return _run_script("run", "model2", "--scaleref", "84", "--max-steps", "20", "-o", tmp_path / "m.msh", *more,
+                       cache=tmp_path / "jax-cache")
+
+
+@pytest.mark.slow
+def test_main_job_prints_a_few_lines_and_no_warnings(tmp_path):
+    done = _main_job(tmp_path, "--plot", tmp_path / "m.png", "--plot-quality", tmp_path / "q.png")
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) <= 10, lines
+    assert lines[0].startswith("meshing model2: about") and "roughly" in lines[0]
+    assert "Warning" not in done.stderr and "nonlinear_max_steps" not in done.stderr
+    assert "step budget reached" in done.stderr or "converged" in done.stderr
+    assert (tmp_path / "m.png").stat().st_size > 10_000 and (tmp_path / "q.png").stat().st_size > 10_000
+    quiet = _main_job(tmp_path, "-q")
+    assert quiet.returncode == 0 and quiet.stderr == "" and "q.mean" in quiet.stdout
+
+
+def test_ctrl_c_exits_130_without_a_traceback(tmp_path):
+    import signal
+    import time
+
+    env = dict(os.environ, MESHOPT_JAX_CACHE="")
+    proc = subprocess.Popen([_script(), "run", "model2", "-o", str(tmp_path / "m.msh")], stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, text=True, env=env)
+    first = proc.stderr.readline()  # the up-front line: the run has started
+    assert first.startswith("meshing"), first
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 130, err
+    assert "Traceback" not in err and err.strip().splitlines()[-1] == "meshopt-jax: interrupted", err
+    assert not (tmp_path / "m.msh").exists()
+
+
+@pytest.mark.slow
+def test_readme_own_model_example_runs(tmp_path):
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    block = text.split("<!-- own-model example")[1].split("```python\n", 1)[1].split("```", 1)[0]
+    env = dict(os.environ, MESHOPT_JAX_CACHE="")
+    done = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                          env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.startswith("ok ")
+    assert len(done.stderr.strip().splitlines()) <= 10, done.stderr
+    mesh, layer, edges = read_mesh(tmp_path / "mesh.msh")
+    assert mesh.n_triangles > 100 and {"domain", "horizon"} <= set(edges)
+    # the command line reads the files the example wrote
+    again = _run_script("run", "--velocity", tmp_path / "vp.npy", "--spacing", "10", "10", "--curves",
+                        tmp_path / "curves.json", "--scaleref", "40", "--hmin", "15", "--hmax", "80", "--grade", "0.3",
+                        "--max-steps", "20", "-o", tmp_path / "cli.msh")
+    assert again.returncode == 0, again.stderr[-2000:]
