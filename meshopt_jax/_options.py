@@ -156,7 +156,16 @@ class SolveOptions:
             where it stopped with a fresh history at most this often (model1's stage 2
             stopped so at step 134 of 400, 0.19 scl off a corner).
         history_length: L-BFGS's number of stored (s, y) pairs.
-        progress_every: evaluations between two progress reports of a solve.
+        window, ftol: the convergence test: a solve has converged when its last ``window``
+            accepted steps lowered the energy by at most ``ftol`` of its value (0 turns the
+            test off: the solve then runs to optimistix's tolerances or its budget). 20 and
+            1e-4 (measured on the built-in models against ftol=0: the same q min, q mean
+            within 0.0004, f1 within 0.0014, smallest di/scl within 0.002 or better, fit
+            within 0.001 scl; 838, 905, 1088 steps a run on model2, model1, zigzag_smooth
+            instead of 1200, 1183, 1200). Looser tests cut more (1e-3: 616 steps on model2)
+            but moved the fit to 0.047 scl; stage 2's solves still fall by 2-9 % over their
+            last 20 steps at the budget, so they run to it (issue 18: not converged).
+        progress_every: steps between two progress reports of a solve.
     """
 
     solver: str = "lbfgs"
@@ -165,6 +174,8 @@ class SolveOptions:
     max_steps: int | None = None
     restarts: int = 2
     history_length: int = 10
+    window: int = 20
+    ftol: float = 1e-4
     progress_every: int = 100
 
     def __post_init__(self):
@@ -174,6 +185,7 @@ class SolveOptions:
             _set(self, max_steps=_integer(self.max_steps, "max_steps", low=1))
         _set(self, restarts=_integer(self.restarts, "restarts", low=0))
         _set(self, history_length=_integer(self.history_length, "history_length", low=1))
+        _set(self, window=_integer(self.window, "window", low=1), ftol=_number(self.ftol, "ftol", high=1.0))
         _set(self, progress_every=_integer(self.progress_every, "progress_every", low=1))
 
     def steps(self, snap: bool) -> int:

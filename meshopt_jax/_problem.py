@@ -149,7 +149,8 @@ class Problem:
             base = conform.slide_parameters(np.zeros((1, 2)), scaled, {}, np.zeros(1, bool))
             knots = (base["knots"], base["knot_xy"])
         s = options.solve
-        solver = SolverOptions(name=s.solver, rtol=s.rtol, atol=s.atol, max_steps=s.steps(snap), history_length=s.history_length)
+        solver = SolverOptions(name=s.solver, rtol=s.rtol, atol=s.atol, max_steps=s.steps(snap),
+                               history_length=s.history_length, window=s.window, ftol=s.ftol)
         check_solver_size(solver, 2 * mesh.n_points)  # before any long work
         return cls(
             options=options,

@@ -43,10 +43,14 @@ class SolveRecord:
     Attributes:
         stage: "stage1", "stage2" or "snap" (a polish solve after snapping).
         round: the round within its stage (0 for stage 1).
-        values: ``(k, 4)`` (total, f1, f2, f3) per function evaluation (f3 is 0 where its
-            weight is: stage 1 does not evaluate it); read-only.
-        steps: optimiser steps over all runs; runs: 1 + the restarts of a solve that
-            stopped early; result: how it ended.
+        values: ``(k, 4)`` (total, f1, f2, f3) at each accepted step, the start first (f3 is
+            0 where its weight is: stage 1 does not evaluate it); read-only.
+        steps: optimiser steps over all runs (one function evaluation each); runs: 1 + the
+            restarts of a solve that stopped early; result: how it ended.
+        stopped_by: "energy" (converged: the energy fell by at most ``SolveOptions.ftol``
+            of itself over ``SolveOptions.window`` accepted steps), "tolerances"
+            (optimistix's Cauchy test on y and f), "budget" (the step budget ran out) or
+            "error".
         wall_s: wall time of the solve (with any compilation).
         compilations: compilations of the energy in this pipeline call so far.
         flips, collapses: edge flips and boundary collapses in this call so far.
@@ -72,6 +76,7 @@ class SolveRecord:
     q_start: float
     q_guard: float
     q_min: float
+    stopped_by: str = "budget"
     reverted: bool = False
     points: Float[np.ndarray, "n 2"] | None = None
     triangles: Int[np.ndarray, "m 3"] | None = None
@@ -84,7 +89,13 @@ class SolveRecord:
 
     @property
     def evaluations(self) -> int:
-        return len(self.values)
+        """Function evaluations (one per optimiser step)."""
+        return self.steps
+
+    @property
+    def converged(self) -> bool:
+        """Whether the solve stopped on a convergence test rather than its budget."""
+        return self.stopped_by in ("energy", "tolerances") and self.result == RESULTS.successful
 
     @property
     def total(self) -> Float[np.ndarray, " k"]:

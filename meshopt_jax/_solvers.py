@@ -10,9 +10,7 @@ from __future__ import annotations
 import contextvars
 import dataclasses
 import functools
-import itertools
 import time
-import weakref
 from collections.abc import Callable
 
 import equinox as eqx
@@ -34,7 +32,9 @@ class SolverOptions:
     """Options of one inner solve (immutable, hashable: it keys the compiled solve).
 
     ``rtol``/``atol`` are optimistix's Cauchy tolerances on the change of y (scaled
-    coordinates, so ``atol=1e-4`` is 1e-4 of a median element) and of f.
+    coordinates, so ``atol=1e-4`` is 1e-4 of a median element) and of f. ``window``,
+    ``ftol``: a run has converged when its last ``window`` accepted steps lowered the
+    energy by at most ``ftol`` of its value (0: the test is off).
     """
 
     name: str = "lbfgs"
@@ -42,6 +42,8 @@ class SolverOptions:
     atol: float = 1e-5
     max_steps: int = 400
     history_length: int = 10
+    window: int = 20
+    ftol: float = 0.0
 
     def __post_init__(self):
         if self.name not in ("lbfgs", "bfgs"):
@@ -68,80 +70,121 @@ def check_solver_size(options: SolverOptions, n_variables: int) -> None:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class SolveOutcome:
-    """What one inner solve did. ``values`` holds (total, f1, f2, f3) per function evaluation;
-    ``traces``: compilations of the energy during this solve (0 when a compiled solve was reused)."""
+    """What one inner solve did.
+
+    ``values``: ``(k, 4)`` (total, f1, f2, f3) at each accepted step (the first row is the
+    start); ``evaluations``: function evaluations (one per optimiser step, accepted or
+    not); ``stopped_by``: "energy" (the windowed decrease test of ``SolverOptions``),
+    "tolerances" (optimistix's Cauchy test), "budget" or "error"; ``traces``: compilations
+    of the solve during this call (0 where a compiled one was reused)."""
 
     y: object
     steps: int
     result: str
     wall_s: float
-    values: list[tuple[float, float, float, float]]
+    values: np.ndarray
     runs: int = 1  # optimistix runs: 1 + the restarts (see solve)
     traces: int = 0
+    stopped_by: str = "budget"
 
     @property
     def evaluations(self) -> int:
-        return len(self.values)
+        return self.steps
 
 
 EnergyParts = Callable[[object, object], tuple]
 """``parts(y, args) -> (total, f1, f2, f3)``: a pure JAX function of the variables."""
 
-
-class _Tape:
-    """The energies one solve evaluated, filled from the host callback (one per solve call,
-    so that solves in two threads, or nested, never see each other's values)."""
-
-    def __init__(self, progress, every: int):
-        self.values: list[tuple[float, float, float, float]] = []
-        self.progress, self.every = progress, every
-        self.traces = 0
-
-    def record(self, total, f1, f2, f3) -> None:
-        self.values.append((float(total), float(f1), float(f2), float(f3)))
-        if self.progress is not None and len(self.values) % self.every == 0:
-            self.progress(len(self.values), float(total))
+# Stop codes carried by the compiled loop.
+_RUNNING, _TOLERANCES, _ENERGY, _ERROR = 0, 1, 2, 3
+_STOPPED_BY = {_RUNNING: "budget", _TOLERANCES: "tolerances", _ENERGY: "energy", _ERROR: "error"}
 
 
-# The live tapes by token: the compiled solve passes its token to the host callback, which
-# finds the tape here (a registry of the calls in flight, not shared recording state).
-_LIVE: weakref.WeakValueDictionary[int, _Tape] = weakref.WeakValueDictionary()
-_TOKENS = itertools.count(1)
-# The tape of the solve being traced in this thread or task: tracing runs synchronously in
-# the caller, so a context variable attributes each compilation to its own call.
-_TRACING: contextvars.ContextVar[_Tape | None] = contextvars.ContextVar("meshopt_jax_tracing", default=None)
+class _Traces:
+    count = 0
 
 
-def _record(token, total, f1, f2, f3) -> None:
-    tape = _LIVE.get(int(token))
-    if tape is not None:
-        tape.record(total, f1, f2, f3)
+# The counter of the call being traced in this thread or task: tracing runs synchronously
+# in the caller, so a context variable attributes each compilation to its own call.
+_TRACING: contextvars.ContextVar[_Traces | None] = contextvars.ContextVar("meshopt_jax_tracing", default=None)
+
+
+def _loop_body(solver, fn, args, window: int, ftol: float):
+    """One optimiser step, the accepted point's energies written to the buffer, and the
+    stop tests (traced)."""
+
+    def body(carry):
+        y, state, values, n_acc, k, stop, result = carry
+        y, new, _ = solver.step(fn, y, args, {}, state, frozenset())
+        accepted = new.num_accepted_steps > state.num_accepted_steps
+        values = jnp.where(accepted, values.at[n_acc].set(new.aux), values)
+        n_acc = n_acc + accepted.astype(n_acc.dtype)
+        terminate, result = solver.terminate(fn, y, args, {}, new, frozenset())
+        # The energy test: the last ``window`` accepted steps lowered it by at most ftol of itself.
+        f_now, f_then = values[n_acc - 1, 0], values[jnp.maximum(n_acc - 1 - window, 0), 0]
+        flat = accepted & (n_acc > window) & (f_then - f_now <= ftol * jnp.abs(f_now))
+        failed = result != optx.RESULTS.successful
+        stop = jnp.where(failed, _ERROR, jnp.where(terminate, _TOLERANCES, jnp.where(flat, _ENERGY, _RUNNING)))
+        return y, new, values, n_acc, k + 1, stop.astype(k.dtype), result
+
+    return body
 
 
 @functools.lru_cache(maxsize=64)
 def _compiled_solve(parts: EnergyParts, options: SolverOptions):
+    """``(start, advance)``: the solver's state at y0, and up to ``until`` more steps of it
+    (jitted; no host callback in them, so JAX's persistent cache can keep them)."""
     solver = make_solver(options)
+    cap = options.max_steps
 
-    def energy(y, args):
-        token, energy_args = args
-        tape = _TRACING.get()
-        if tape is not None:
-            tape.traces += 1
-        total, f1, f2, f3 = parts(y, energy_args)
-        jax.debug.callback(_record, token, total, f1, f2, f3)
-        return total
+    def fn(y, args):
+        total, f1, f2, f3 = parts(y, args)
+        return total, jnp.stack([total, f1, f2, f3])
 
     @eqx.filter_jit
-    def run(y0, args):
-        sol = optx.minimise(energy, solver, y0, args, max_steps=options.max_steps, throw=False)
-        return sol.value, sol.stats["num_steps"], sol.result
+    def start(y0, args):
+        f_struct, aux_struct = jax.eval_shape(lambda: fn(y0, args))
+        state = solver.init(fn, y0, args, {}, f_struct, aux_struct, frozenset())
+        values = jnp.full((cap + 1, 4), jnp.nan, dtype=f_struct.dtype)
+        zero = jnp.zeros((), jnp.int32)
+        return y0, state, values, zero, zero, zero, optx.RESULTS.successful
 
-    return run
+    @eqx.filter_jit
+    def advance(carry, args, until):
+        traces = _TRACING.get()
+        if traces is not None:
+            traces.count += 1
+        body = _loop_body(solver, fn, args, options.window, options.ftol)
+        # The solver's state holds non-array leaves (jaxprs of its operators): loop over the
+        # arrays only, as optimistix's own iterative_solve does.
+        dynamic, static = eqx.partition(carry, eqx.is_array)
+
+        def step(d):
+            return eqx.partition(body(eqx.combine(d, static)), eqx.is_array)[0]
+
+        dynamic = jax.lax.while_loop(lambda d: (d[4] < until) & (d[5] == _RUNNING), step, dynamic)
+        return eqx.combine(dynamic, static)
+
+    return start, advance
 
 
 def clear_caches() -> None:
     """Forget the compiled solves (the next solve of each kind compiles again)."""
     _compiled_solve.cache_clear()
+
+
+def _run(start, advance, y, args, cap: int, progress, every: int, done: int):
+    """One optimistix run from y: chunks of ``every`` steps between progress reports."""
+    carry = start(y, args)
+    chunk = every if progress is not None else cap
+    k = 0
+    while True:
+        carry = advance(carry, args, jnp.asarray(min(k + chunk, cap), jnp.int32))
+        k, stop = int(carry[4]), int(carry[5])
+        if progress is not None:
+            progress(done + k, float(carry[2][max(int(carry[3]) - 1, 0), 0]))
+        if stop != _RUNNING or k >= cap:
+            return carry, k, stop
 
 
 def solve(
@@ -157,39 +200,36 @@ def solve(
 
     ``parts`` must be the same Python object across calls for the compiled solve to be
     reused; the arrays in ``y0`` and ``energy_args`` may change as long as their shapes
-    do not. ``progress(evaluations, energy)``, if given, is called every ``every``
-    evaluations from the host callback that records the energy.
+    do not. ``progress(evaluations, energy)``, if given, is called every ``every`` steps
+    (the compiled loop runs in chunks between the calls).
 
-    optimistix stops on small changes of y and f, not on the gradient, and after a step
-    the backtracking search has shrunk a hundredfold both are small far from a minimum.
-    With ``restarts=k`` a solve that stops so ("successful") within its first
-    ``options.max_steps`` steps in total is run again from where it stopped, with a fresh
-    history, at most k times; at a true minimum the rerun stops after a step or two. The
-    outcome sums the steps and evaluations of all runs.
+    A run stops when the energy has converged (``SolverOptions.window``, ``ftol``), on
+    optimistix's Cauchy test, on an error, or at the step budget. optimistix's test is on
+    small changes of y and f, which a step the backtracking search shrank a hundredfold
+    also gives far from a minimum: with ``restarts=k`` a run that stops so within the
+    budget is run again from where it stopped, with a fresh history, at most k times; at
+    a true minimum the rerun stops after a step or two. The outcome sums the runs.
     """
     check_solver_size(options, sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(y0)))
-    run = _compiled_solve(parts, options)
-    tape = _Tape(progress, max(1, int(every)))
-    token = next(_TOKENS)
-    _LIVE[token] = tape
-    args = (jnp.asarray(token, dtype=jnp.int32), energy_args)
-    reset = _TRACING.set(tape)
+    start, advance = _compiled_solve(parts, options)
+    traces = _Traces()
+    reset = _TRACING.set(traces)
     t0 = time.perf_counter()
-    steps, y = 0, jax.tree_util.tree_map(jnp.asarray, y0)
+    steps, y, values = 0, jax.tree_util.tree_map(jnp.asarray, y0), []
     try:
         for runs in range(1, restarts + 2):
-            y, n, result = run(y, args)
-            steps += int(n)
-            result = _result_name(result)
-            if result != "successful" or steps >= options.max_steps or (runs > 1 and int(n) <= 2):
+            carry, n, stop = _run(start, advance, y, energy_args, options.max_steps, progress, max(1, int(every)), steps)
+            y, steps = carry[0], steps + n
+            values.append(np.asarray(carry[2])[: int(carry[3])])
+            result = "nonlinear_max_steps_reached" if stop == _RUNNING else _result_name(carry[6])
+            if stop != _TOLERANCES or steps >= options.max_steps or (runs > 1 and n <= 2):
                 break
         y = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(y))
-        jax.effects_barrier()  # every callback of this solve has run
     finally:
         _TRACING.reset(reset)
-        _LIVE.pop(token, None)
     wall = time.perf_counter() - t0
-    return SolveOutcome(y=y, steps=steps, result=result, wall_s=wall, values=tape.values, runs=runs, traces=tape.traces)
+    return SolveOutcome(y=y, steps=steps, result=result, wall_s=wall, values=np.concatenate(values), runs=runs,
+                        traces=traces.count, stopped_by=_STOPPED_BY[stop])
 
 
 def _result_name(result) -> str:

@@ -167,8 +167,8 @@ def _record(problem, state, out, stage, rnd, result, weights, qs) -> SolveRecord
     keep = problem.options.keep_meshes
     return SolveRecord(
         stage=stage, round=rnd,
-        values=np.array(out.values) if out.values else np.zeros((0, 4)),
-        steps=out.steps, runs=out.runs, result=result, wall_s=out.wall_s,
+        values=out.values, steps=out.steps, runs=out.runs, result=result, wall_s=out.wall_s,
+        stopped_by=out.stopped_by if result == RESULTS(out.result) else "error",
         compilations=out.traces, flips=state.flips, collapses=state.collapses,
         weights=tuple(float(w) for w in weights), q_start=qs[0], q_guard=qs[1], q_min=qs[2],
         points=state.points.copy() if keep else None, triangles=state.triangles.copy() if keep else None,
@@ -181,6 +181,6 @@ def _report_end(problem: Problem, r: SolveRecord) -> None:
     problem.report(
         r.stage,
         {"round": r.round, "f1": float(last[1]), "f2": float(last[2]), "f3": float(last[3]),
-         "steps": r.steps, "result": r.result.value, "time_s": r.wall_s},
+         "steps": r.steps, "result": r.result.value, "stopped_by": r.stopped_by, "time_s": r.wall_s},
     )
 

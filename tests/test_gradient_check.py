@@ -133,7 +133,7 @@ def test_along_a_history(random_mesh):
     from meshopt_jax._records import SolveRecord
 
     def record(stage, evaluations, stored):
-        return SolveRecord(stage=stage, round=0, values=np.ones((evaluations, 4)), steps=1, runs=1, result="successful",
+        return SolveRecord(stage=stage, round=0, values=np.ones((evaluations, 4)), steps=evaluations, runs=1, result="successful",
                            wall_s=0.0, compilations=0, flips=0, collapses=0, weights=(1.0, 1.0, 1.0), q_start=1.0,
                            q_guard=0.1, q_min=1.0, points=mesh.points if stored else None,
                            triangles=mesh.triangles if stored else None)
