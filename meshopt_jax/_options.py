@@ -25,6 +25,7 @@ __all__ = [
     "Stage2Options",
     "PolishOptions",
     "InitialMeshOptions",
+    "CurveOptions",
     "Options",
 ]
 
@@ -202,6 +203,10 @@ class Stage2Options:
     Attributes:
         max_rounds: at most this many (crossing search, solve, flips) rounds; the loop
             also stops when the crossing structure repeats or f3 stops decreasing.
+        round_max_steps: each stage-2 solve's step budget; None: the solve options' (at
+            most theirs: a smaller one reuses the compiled solve). Measured on the built-in
+            models: 100 or 50 save 3-55 % of the steps but cost the fit (model2 0.062 scl
+            at 100) or the smallest di/scl (model1 0.580 at 50), so the default keeps 200.
         f3_decrease: a round whose f3 is not below this fraction of the last one's ends it.
         flip_trade: the valence flips' (q floor, kept fraction of q, q weight): a flip may
             leave the pair's worse q no lower than max(floor, kept * q), and a gain of
@@ -210,11 +215,14 @@ class Stage2Options:
     """
 
     max_rounds: int = 6
+    round_max_steps: int | None = None
     f3_decrease: float = 0.999
     flip_trade: tuple[float, float, float] = (0.5, 0.8, 10.0)
 
     def __post_init__(self):
         _set(self, max_rounds=_integer(self.max_rounds, "max_rounds", low=1))
+        if self.round_max_steps is not None:
+            _set(self, round_max_steps=_integer(self.round_max_steps, "round_max_steps", low=1))
         _set(self, f3_decrease=_number(self.f3_decrease, "f3_decrease", strict=True, high=1.0))
         _set(self, flip_trade=_trade(self.flip_trade, "flip_trade"))
 
@@ -300,8 +308,29 @@ class InitialMeshOptions:
         _set(self, max_triangles=_number(self.max_triangles, "max_triangles", strict=True))
 
 
+@dataclasses.dataclass(frozen=True)
+class CurveOptions:
+    """What is done to the curves before meshing (issue 20).
+
+    Attributes:
+        join_tolerance: an open curve's end within this fraction of scl (at that end) of
+            another curve or of the domain curve is joined to it (extended, or trimmed where
+            it overshoots) so that it ends exactly on it (``MeshResult.joins`` lists each
+            join); 0 turns joining off. 0.5: on model2 at twice its scaleref, an interface
+            end left free 0.1, 0.2, 0.3 scl inside the domain's side pulled the domain
+            boundary off its curve by 0.10, 0.18, 0.24 scl (0.45 scl short: 0.07, as
+            elsewhere), so every end closer than about 0.45 scl must be joined; a fault tip
+            meant to end inside the domain is usually farther than half an element.
+    """
+
+    join_tolerance: float = 0.5
+
+    def __post_init__(self):
+        _set(self, join_tolerance=_number(self.join_tolerance, "join_tolerance", high=10.0))
+
+
 _GROUPS = {"energy": EnergyOptions, "solve": SolveOptions, "stage2": Stage2Options, "polish": PolishOptions,
-           "initial": InitialMeshOptions}
+           "initial": InitialMeshOptions, "curves": CurveOptions}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -309,7 +338,7 @@ class Options:
     """All the pipeline's options, one immutable group per concern.
 
     Attributes:
-        energy, solve, stage2, polish, initial: the groups (see each class).
+        energy, solve, stage2, polish, initial, curves: the groups (see each class).
         keep_meshes: store points and triangles (metres) in each solve's record, for plots
             and gradient comparisons along the run.
     """
@@ -319,6 +348,7 @@ class Options:
     stage2: Stage2Options = Stage2Options()
     polish: PolishOptions = PolishOptions()
     initial: InitialMeshOptions = InitialMeshOptions()
+    curves: CurveOptions = CurveOptions()
     keep_meshes: bool = False
 
     def __post_init__(self):

@@ -195,8 +195,12 @@ def solve(
     progress=None,
     every: int = 50,
     restarts: int = 0,
+    budget: int | None = None,
 ) -> SolveOutcome:
     """Minimise ``parts(y, energy_args)[0]`` from ``y0`` (host driver).
+
+    ``budget``: this solve's step budget, at most ``options.max_steps`` (the compiled
+    loop's; a smaller one reuses it).
 
     ``parts`` must be the same Python object across calls for the compiled solve to be
     reused; the arrays in ``y0`` and ``energy_args`` may change as long as their shapes
@@ -212,17 +216,18 @@ def solve(
     """
     check_solver_size(options, sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(y0)))
     start, advance = _compiled_solve(parts, options)
+    cap = options.max_steps if budget is None else max(1, min(int(budget), options.max_steps))
     traces = _Traces()
     reset = _TRACING.set(traces)
     t0 = time.perf_counter()
     steps, y, values = 0, jax.tree_util.tree_map(jnp.asarray, y0), []
     try:
         for runs in range(1, restarts + 2):
-            carry, n, stop = _run(start, advance, y, energy_args, options.max_steps, progress, max(1, int(every)), steps)
+            carry, n, stop = _run(start, advance, y, energy_args, cap, progress, max(1, int(every)), steps)
             y, steps = carry[0], steps + n
             values.append(np.asarray(carry[2])[: int(carry[3])])
             result = "nonlinear_max_steps_reached" if stop == _RUNNING else _result_name(carry[6])
-            if stop != _TOLERANCES or steps >= options.max_steps or (runs > 1 and n <= 2):
+            if stop != _TOLERANCES or steps >= cap or (runs > 1 and n <= 2):
                 break
         y = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(y))
     finally:

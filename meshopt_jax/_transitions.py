@@ -132,10 +132,12 @@ def inner_solve(
     *,
     slide: dict | None = None,
     hold_guard: float | None = None,
+    budget: int | None = None,
 ) -> tuple[MeshState, SolveRecord]:
     """One inner solve from ``state``: its ``fixed`` vertices held, ``slide``'s vertices on
     their curves, f1, f2 and the floor over ``state.inside`` (None: every triangle), the
-    weights (w1, w2, w3) of eq. 5-18a. Returns the new state and the solve's record."""
+    weights (w1, w2, w3) of eq. 5-18a; ``budget`` steps at most (None: the solve options').
+    Returns the new state and the solve's record."""
     y = problem.to_solver(state.points)
     arrays, s0, state = _slide_arrays(problem, state, slide)
     frame = (jnp.asarray(y), jnp.asarray(state.fixed), {k: jnp.asarray(v) for k, v in arrays.items()}, jnp.asarray(problem.vscale))
@@ -150,7 +152,8 @@ def inner_solve(
         problem.report(stage, {"round": rnd, "evaluations": evaluations, "energy": energy})
 
     s = problem.options.solve
-    out = solve(energy_parts(problem.modes), y0, args, problem.solver, progress=progress, every=s.progress_every, restarts=s.restarts)
+    out = solve(energy_parts(problem.modes), y0, args, problem.solver, progress=progress, every=s.progress_every, restarts=s.restarts,
+                budget=budget)
     y_end, result = np.asarray(_jit_positions(out.y, frame)), RESULTS(out.result)
     if not bool(np.all(signed_areas_host(y_end, state.triangles) > 0)):
         # The guard should make this impossible; never hand back a tangled mesh.

@@ -383,3 +383,12 @@ def test_energy_and_gradient_match_the_thesis_hand_gradients(random_mesh):
     assert f3 == 0.0
     np.testing.assert_allclose(total, f_ref, rtol=1e-10)
     np.testing.assert_allclose(np.asarray(g), g_ref, rtol=1e-7, atol=1e-9 * np.abs(g_ref).max())
+
+
+def test_a_stage2_round_budget_bounds_its_solves_and_reuses_the_compiled_one(small_runs):
+    model, curves, size, start, runs = small_runs
+    res = optimize(start, model, curves, size=size, options=Options().replace(round_max_steps=15))
+    s2 = [h for h in res.records if h.stage == "stage2"]
+    assert s2 and all(h.steps <= 15 for h in s2)
+    assert any(h.steps > 15 for h in res.records if h.stage != "stage2")
+    assert all(h.compilations == res.records[0].compilations for h in res.records)
