@@ -11,6 +11,7 @@ import dataclasses
 from collections.abc import Iterable
 from typing import NamedTuple
 
+import jax
 import numpy as np
 from jaxtyping import Float, Int
 
@@ -320,6 +321,13 @@ class Curve:
         k = np.exp(-0.5 * (d / length) ** 2) * ext_w[None, :]
         smoothed = (k @ ext_p) / np.sum(k, axis=1)[:, None]
         return self._apply(smoothed, section)
+
+
+# A pytree (relax, issue 19): the points are the differentiable leaf, closed and name static.
+# Unflattening skips validation (as Mesh's does): under a transformation leaves are tracers.
+jax.tree_util.register_pytree_node(
+    Curve, lambda c: ((c.points,), (c.closed, c.name)),
+    lambda aux, leaves: (c := object.__new__(Curve)).__dict__.update(points=leaves[0], closed=aux[0], name=aux[1]) or c)
 
 
 # ----------------------------------------------------------------------------- projection

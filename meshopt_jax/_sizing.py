@@ -155,6 +155,25 @@ class VelocityModel:
         return cls.from_array(vp, spacing, origin, water_velocity=water_velocity)
 
 
+def _model_flatten(model: VelocityModel):
+    return (model.vp,), (model.spacing, model.origin)
+
+
+def _model_unflatten(aux, children) -> VelocityModel:
+    # Skip validation (as Mesh does): under a transformation vp is a tracer, a tangent or
+    # a placeholder; spacing and origin stay static, vp is the differentiable leaf.
+    model = object.__new__(VelocityModel)
+    object.__setattr__(model, "vp", children[0])
+    object.__setattr__(model, "spacing", aux[0])
+    object.__setattr__(model, "origin", aux[1])
+    return model
+
+
+# A pytree, so that relax (issue 19) differentiates with respect to the velocity grid:
+# jax.jvp(lambda m: ..., (model,), (dmodel,)) with dmodel a VelocityModel of tangents.
+jax.tree_util.register_pytree_node(VelocityModel, _model_flatten, _model_unflatten)
+
+
 # ----------------------------------------------------------------------------- size field
 
 
