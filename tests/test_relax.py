@@ -1,0 +1,136 @@
+"""relax (issue 19): the last polish solve as a differentiable JAX function.
+
+model2 at 3x its scaleref (185 triangles inside, ~5 s to mesh). The checks compare the
+derivatives (implicit function theorem, ``optx.ImplicitAdjoint``) with central finite
+differences of relax itself on the same topology. The inner solve is L-BFGS at
+rtol = atol = 1e-12 and then Newton steps to |dE/dy| ~ 1e-15, so a finite difference is
+limited by its step, not by the solve: at the steps used here (1e-3 of a velocity bump
+of 300 m/s, 1 cm of a horizon, 1 cm of scaleref) the measured relative errors are
+2e-8 to 1e-6.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import meshopt_jax as mj
+from meshopt_jax._relax import relax, relax_topology
+
+pytestmark = pytest.mark.slow
+
+FACTOR = 3.0  # times model2's scaleref: a coarse mesh, so that each test runs in seconds
+
+
+@pytest.fixture(scope="module")
+def case():
+    jax.config.update("jax_enable_x64", True)
+    ex = mj.examples.load("model2")
+    s = FACTOR * ex.scaleref
+    result = mj.mesh_model(ex.model, ex.curves, scaleref=s)
+    topo = relax_topology(result, ex.model, ex.curves, scaleref=s)
+    return ex, s, result, topo
+
+
+def _run(case, model=None, curves=None, scaleref=None):
+    ex, s, result, topo = case
+    return relax(result, model or ex.model, list(curves or ex.curves), scaleref=s if scaleref is None else scaleref,
+                 topology=topo)
+
+
+def _fd(f, h):
+    return (np.asarray(f(h)) - np.asarray(f(-h))) / (2 * h)
+
+
+def _rel(a, b):
+    return float(np.linalg.norm(np.asarray(a) - np.asarray(b)) / np.linalg.norm(np.asarray(b)))
+
+
+def _moved(curves, k, dz):
+    """The curves with curve k's z moved by dz (k,) (a new Curve: validated)."""
+    out = list(curves)
+    p = np.array(curves[k].points)
+    p[:, 1] += dz
+    out[k] = mj.Curve(p, closed=curves[k].closed, name=curves[k].name)
+    return out
+
+
+def _curve_tangent(curves, k, dz):
+    t = [jax.tree.map(jnp.zeros_like, c) for c in curves]
+    t[k] = jax.tree.map(lambda p: jnp.asarray(np.c_[np.zeros(len(dz)), dz]), curves[k])
+    return t
+
+
+def test_relax_at_the_result_is_its_minimiser(case):
+    ex, s, result, topo = case
+    p, (gnorm, steps, _) = relax(result, ex.model, ex.curves, scaleref=s, topology=topo, info=True)
+    assert p.shape == result.points.shape
+    assert float(gnorm) < 1e-10  # stationary to the rounding level
+    # The pipeline's last solve stopped at its step budget; converged further, the
+    # vertices move by a few hundredths of an element at most.
+    scl = s * 1500.0 / 1500.0
+    assert float(np.abs(np.asarray(p) - result.points).max()) < 0.05 * scl
+
+
+def test_velocity_derivative_matches_finite_differences(case):
+    ex, *_ = case
+    nz, nx = ex.model.shape
+    X, Z = np.meshgrid(np.arange(nx) * ex.model.spacing[0], np.arange(nz) * ex.model.spacing[1])
+    bump = 300.0 * np.exp(-((X - 2000.0) ** 2 + (Z - 1100.0) ** 2) / (2 * 400.0**2))  # m/s
+    dmodel = jax.tree.map(lambda v: jnp.asarray(bump), ex.model)  # a VelocityModel of tangents
+    _, jv = jax.jvp(lambda m: _run(case, model=m), (ex.model,), (dmodel,))
+    fd = _fd(lambda e: _run(case, model=mj.VelocityModel(ex.model.vp + e * bump, ex.model.spacing)), 1e-3)
+    assert _rel(fd, jv) < 1e-4
+
+
+@pytest.mark.parametrize("shape", ["shift", "tilt", "point"])
+def test_curve_derivative_matches_finite_differences(case, shape):
+    ex, *_ = case
+    k = 2  # interface2, the middle one
+    x = ex.curves[k].points[:, 0]
+    dz = {"shift": np.ones_like(x), "tilt": (x - 2000.0) / 2000.0, "point": (np.arange(len(x)) == 100).astype(float)}[shape]
+    _, jc = jax.jvp(lambda cs: _run(case, curves=cs), (list(ex.curves),), (_curve_tangent(ex.curves, k, dz),))
+    fd = _fd(lambda e: _run(case, curves=_moved(ex.curves, k, e * dz)), 1e-2)
+    assert _rel(fd, jc) < 1e-4
+    if shape == "shift":
+        _check_shift(case, np.asarray(jc), k)
+
+
+def _check_shift(case, jc, k):
+    """A horizon moved down by d moves the vertices on it by d: each stays on the moved
+    horizon (it may also slide along it, so dz = d + slope dx), and moves those far from it
+    less. On this coarse mesh "far" (> 500 m) is only 3 to 5 elements away and f1, f2 are
+    global means, so the whole mesh re-balances: the median vertex there moves 0.1 d,
+    and a few sliding ones (on the other curves) up to 1.2 d along their curves."""
+    ex, s, result, topo = case
+    curve = ex.curves[k]
+    proj = curve.project(result.points)
+    on = proj.distance < 1e-6 * s
+    seg = curve.segments()[proj.segment]
+    slope = (seg[:, 1, 1] - seg[:, 0, 1]) / (seg[:, 1, 0] - seg[:, 0, 0])
+    far = proj.distance > 500.0
+    assert on.sum() > 5 and far.sum() > 20
+    np.testing.assert_allclose(jc[on, 1] - slope[on] * jc[on, 0], 1.0, atol=1e-6)  # on the moved horizon
+    assert np.median(np.abs(jc[far]).max(axis=1)) < 0.15
+
+
+def test_scaleref_derivative_matches_finite_differences(case):
+    ex, s, *_ = case
+    _, js = jax.jvp(lambda v: _run(case, scaleref=v), (s,), (1.0,))
+    fd = _fd(lambda e: _run(case, scaleref=s + e), 1e-2)
+    assert _rel(fd, js) < 1e-4
+
+
+def test_vjp_grad_and_jit_agree_with_the_jvp(case):
+    ex, s, result, topo = case
+    u = np.random.default_rng(0).normal(size=result.points.shape)
+    value, pull = jax.vjp(lambda v: _run(case, scaleref=v), s)
+    _, js = jax.jvp(lambda v: _run(case, scaleref=v), (s,), (1.0,))
+    (g,) = pull(jnp.asarray(u))
+    assert abs(float(g) - float(np.sum(u * np.asarray(js)))) < 1e-8 * np.abs(u * np.asarray(js)).sum()
+    grad = jax.grad(lambda v: jnp.sum(jnp.asarray(u) * _run(case, scaleref=v)))(s)
+    assert abs(float(grad) - float(g)) < 1e-10 * abs(float(g)) + 1e-12
+    jitted = jax.jit(lambda v: _run(case, scaleref=v))(s)
+    np.testing.assert_allclose(np.asarray(jitted), np.asarray(value), atol=1e-9)
