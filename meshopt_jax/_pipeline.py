@@ -6,6 +6,7 @@ size-adapted mesh (5-1), then ``optimize``.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 
@@ -14,6 +15,7 @@ import numpy as np
 from . import _stages as stages
 from ._curves import Curve
 from ._errors import MeshoptError
+from ._joins import Join, join_curves
 from ._mesh import Mesh
 from ._options import Options
 from ._problem import Problem, check_inputs, resolve_size, stage_reporter
@@ -29,6 +31,14 @@ def _options(options) -> Options:
     if not isinstance(options, Options):
         raise MeshoptError(f"options must be a meshopt_jax.Options, got {options!r}")
     return options
+
+
+def _joined(curves: list[Curve], size: SizeField, options: Options, progress) -> tuple[list[Curve], tuple[Join, ...]]:
+    """The curves with their near ends joined (``options.curves``), reported once."""
+    curves, joins = join_curves(curves, size, options.curves.join_tolerance)
+    if joins:
+        stage_reporter(progress)("joins", {"joins": len(joins), "text": "; ".join(map(str, joins))})
+    return curves, joins
 
 
 def optimize(
@@ -48,7 +58,9 @@ def optimize(
         mesh: the starting mesh (from ``initial_mesh``, Gmsh, Triangle, ...); it must cover
             the closed domain curve.
         model, curves: the velocity model and the curves (the first closed one bounds the
-            domain; open ones are interfaces and faults).
+            domain; open ones are interfaces and faults). An open curve's end within
+            ``options.curves.join_tolerance`` scl of another curve is joined to it first
+            (``result.joins``; ``result.curves`` are the joined curves).
         scaleref / size: the size rule (eq. 5-1, metres) or a ready SizeField.
         fixed: stage 1's fixed vertices; default ``mesh.fixed`` or the mesh boundary.
         options: see ``Options`` (energy, solve, stage 2, polish groups).
@@ -57,6 +69,12 @@ def optimize(
     options = _options(options)
     domain, curves = check_inputs(model, curves)
     size = resolve_size(model, scaleref, size)
+    curves, joins = _joined(curves, size, options, progress)
+    return _optimize(mesh, domain, curves, joins, size, fixed, options, progress)
+
+
+def _optimize(mesh, domain, curves, joins, size, fixed, options, progress) -> MeshResult:
+    """``optimize`` on curves already checked and joined."""
     if fixed is None:
         fixed = mesh.fixed if mesh.fixed is not None else mesh.boundary_vertices()
     if np.shape(fixed) != (mesh.n_points,):
@@ -68,7 +86,8 @@ def optimize(
     for stage in (stages.stage1, stages.stage2, stages.snap, stages.polish):
         state, new = stage(problem, state)
         records.extend(new)
-    return stages.finish(problem, state, records)
+    result = stages.finish(problem, state, records)
+    return dataclasses.replace(result, joins=joins, curves=tuple(curves))
 
 
 def mesh_model(
@@ -86,13 +105,15 @@ def mesh_model(
     curves, which keeps the triangles next to them well shaped; False is the thesis's
     start (MESH2D without the curves), where stage 2 does all the fitting. Bad input (a
     curve outside the model, scaleref <= 0, too many triangles) is refused before any solve.
+    Open-curve ends near another curve are joined to it first (``options.curves``).
     """
     from ._initial import initial_mesh
 
     options = _options(options)
-    check_inputs(model, curves)
+    domain, curves = check_inputs(model, curves)
     size = resolve_size(model, scaleref, size)
+    curves, joins = _joined(curves, size, options, progress)
     t0 = time.perf_counter()
     mesh = initial_mesh(model, curves, size=size, options=options.initial, progress=progress)
     stage_reporter(progress)("initial", {"triangles": mesh.n_triangles, "time_s": time.perf_counter() - t0})
-    return optimize(mesh, model, curves, size=size, options=options, progress=progress)
+    return _optimize(mesh, domain, curves, joins, size, None, options, progress)

@@ -9,9 +9,10 @@ One callback shape, ``progress(stage, i, n, info)``, built by `reporter` from:
 * any callable ``progress(stage, i, n, info)``: called as it is.
 
 A `Display` turns the pipeline's events into one line (or one live bar) per stage:
-initial mesh, stage 1, stage 2, snap and polish, done; each solve's ending is worded as
-the state it reached ("converged": optimistix's tolerances were met; "step budget
-reached": the budget ran out, the mesh is still valid), not as its enum code.
+the curve joins (when any), initial mesh, stage 1, stage 2, snap and polish, done; each
+solve's ending is worded as the state it reached ("converged": optimistix's tolerances
+were met; "step budget reached": the budget ran out, the mesh is still valid), not as
+its enum code.
 """
 
 from __future__ import annotations
@@ -198,6 +199,8 @@ class Display:
         elif label == "initial mesh":
             self._on(key, now)
             self._advance(i / n if n else 0.0)
+        elif stage == "joins":  # curve ends moved onto other curves, before any stage
+            self.line(f"{'joins':<22} {info.get('text', '')}")
         elif stage == "done":
             self._end_stage(now, opening=False)
             self.line(f"{'done':<22} {info.get('triangles', 0):,} triangles, status {info.get('status', '?')}")

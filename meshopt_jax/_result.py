@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 
+from ._joins import Join
 from ._mesh import Mesh
 from ._records import SolveRecord
 
@@ -29,6 +30,12 @@ class MeshResult:
         scale: the length (m) the solver coordinates were divided by (a power of two).
         fit_before_snap: the largest curve-to-mesh distance (units of scl) after stage 2,
             before snapping: the thesis's result.
+        joins: one ``Join`` per open-curve end moved onto another curve before meshing
+            (``CurveOptions.join_tolerance``): curve, which end, the curve it now ends on,
+            how far it moved.
+        curves: the curves the mesh was made for (as joined; empty when not recorded):
+            ``quality_report(mesh, model, result.curves)`` measures against them, the
+            curves as given differ only by the joins.
     """
 
     mesh: Mesh
@@ -40,6 +47,8 @@ class MeshResult:
     untrimmed_layer: np.ndarray
     scale: float
     fit_before_snap: float | None = None
+    joins: tuple[Join, ...] = ()
+    curves: tuple = ()
 
     @property
     def points(self) -> np.ndarray:
