@@ -151,10 +151,15 @@ def snap_to_curves(
     moving = np.flatnonzero(~np.isnan(target[:, 0]))
     at_key = np.zeros(len(pts), bool)
     if len(keys) and len(moving):
-        # Each key point takes the nearest chain vertex.
+        # Each key point takes the nearest vertex of the chains of the curves it lies on:
+        # a free curve end near the domain side must not pull the domain's vertex onto it
+        # (that left the domain boundary 0.24 scl off its curve and a padding vertex
+        # outside the domain with one triangle, issue 20).
         d = np.linalg.norm(pts[moving][None, :, :] - keys[:, None, :], axis=2)
-        nearest = moving[np.argmin(d, axis=1)]
-        target[nearest] = keys
+        d = np.where(_on_same_curve(keys, moving, curves, chains, len(pts), pts), d, np.inf)
+        found = np.isfinite(d).any(axis=1)
+        nearest = moving[np.argmin(d, axis=1)][found]
+        target[nearest] = keys[found]
         at_key[nearest] = True
     step = np.zeros_like(pts)
     step[moving] = target[moving] - pts[moving]
@@ -171,6 +176,17 @@ def snap_to_curves(
     snapped = np.zeros(len(pts), bool)
     snapped[moving] = frac[moving] == 1.0
     return pts + frac[:, None] * step, snapped, at_key & snapped
+
+
+def _on_same_curve(keys, moving, curves, chains, n: int, pts) -> np.ndarray:
+    """``(h, m)`` bool: whether key point h lies on a curve whose chain holds vertex moving[m]."""
+    tol = 1e-9 * float(np.ptp(pts, axis=0).max())
+    on = np.zeros((len(keys), len(curves)), bool)
+    member = np.zeros((n, len(curves)), bool)
+    for k, curve in enumerate(curves):
+        on[:, k] = curve.project(keys).distance <= tol
+        member[chains[curve.label(k)], k] = True
+    return (on.astype(np.int64) @ member[moving].T.astype(np.int64)) > 0
 
 
 def slide_parameters(
