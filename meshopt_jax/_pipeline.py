@@ -21,7 +21,8 @@ from ._options import Options
 from ._problem import Problem, check_inputs, resolve_size, stage_reporter
 from ._records import SolveRecord
 from ._result import MeshResult
-from ._sizing import SizeField, VelocityModel
+from ._sizing import SizeField, VelocityModel, expected_triangles
+from ._stages import MIN_TRIANGLES
 from ._state import MeshState
 
 __all__ = ["optimize", "mesh_model"]
@@ -104,7 +105,8 @@ def mesh_model(
     With ``options.initial.on_curves`` (default) the start already has vertices along the
     curves, which keeps the triangles next to them well shaped; False is the thesis's
     start (MESH2D without the curves), where stage 2 does all the fitting. Bad input (a
-    curve outside the model, scaleref <= 0, too many triangles) is refused before any solve.
+    curve outside the model, scaleref <= 0, too many or too few triangles) is refused before
+    any solve.
     Open-curve ends near another curve are joined to it first (``options.curves``).
     """
     from ._initial import initial_mesh
@@ -112,8 +114,19 @@ def mesh_model(
     options = _options(options)
     domain, curves = check_inputs(model, curves)
     size = resolve_size(model, scaleref, size)
+    _check_enough(size, domain)
     curves, joins = _joined(curves, size, options, progress)
     t0 = time.perf_counter()
     mesh = initial_mesh(model, curves, size=size, options=options.initial, progress=progress)
     stage_reporter(progress)("initial", {"triangles": mesh.n_triangles, "time_s": time.perf_counter() - t0})
     return _optimize(mesh, domain, curves, joins, size, None, options, progress)
+
+
+def _check_enough(size: SizeField, domain: Curve) -> None:
+    """Refuse a size field that leaves fewer than ``MIN_TRIANGLES`` in the domain (host)."""
+    expected = expected_triangles(size, domain.points)
+    if expected < MIN_TRIANGLES:
+        raise MeshoptError(
+            f"the size field gives about {expected:.0f} triangles in the domain, fewer than {MIN_TRIANGLES}: "
+            "lower the scaleref (command line: --scaleref) for a mesh a solver can use"
+        )

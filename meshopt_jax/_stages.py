@@ -13,6 +13,7 @@ import numpy as np
 
 from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions
 from ._problem import Problem
+from ._mesh import radius_ratios_host
 from ._records import SolveRecord
 from ._result import MeshResult
 from ._state import MeshState
@@ -159,7 +160,7 @@ def finish(problem: Problem, state: MeshState, records: Records) -> MeshResult:
         chains = {}
         layer_full = np.zeros(mesh.n_triangles, np.int32)
     cut, kept_tri, vertex_map = regions.trim(mesh, problem.domain)
-    status = _status(records)
+    status = _status(records, cut)
     problem.report("done", {"triangles": cut.n_triangles, "points": cut.n_points, "status": status})
     return MeshResult(
         mesh=cut,
@@ -174,8 +175,18 @@ def finish(problem: Problem, state: MeshState, records: Records) -> MeshResult:
     )
 
 
-def _status(records: Records) -> str:
-    """"ok", or the last stage-1 / stage-2 solve that left no usable mesh."""
+# Fewer triangles than this in the domain is no mesh a wave solver can use (the command
+# line refuses sizes under 50 expected triangles before any work).
+MIN_TRIANGLES = 10
+
+
+def _status(records: Records, mesh) -> str:
+    """"ok"; or "degenerate: ..." for a mesh a solver cannot use (too few triangles, an
+    inverted one); or the last stage-1 / stage-2 solve that left no usable mesh."""
+    if mesh.n_triangles < MIN_TRIANGLES:
+        return f"degenerate: {mesh.n_triangles} triangles in the domain (fewer than {MIN_TRIANGLES}); lower the scaleref"
+    if not bool(np.all(radius_ratios_host(mesh.points, mesh.triangles) > 0)):
+        return "degenerate: an inverted triangle"
     status = "ok"
     for r in records:
         if r.stage in ("stage1", "stage2") and not r.result.usable:

@@ -392,3 +392,23 @@ def test_a_stage2_round_budget_bounds_its_solves_and_reuses_the_compiled_one(sma
     assert s2 and all(h.steps <= 15 for h in s2)
     assert any(h.steps > 15 for h in res.records if h.stage != "stage2")
     assert all(h.compilations == res.records[0].compilations for h in res.records)
+
+
+def test_a_size_too_coarse_for_the_domain_is_refused_before_any_solve(monkeypatch):
+    from meshopt_jax import _initial as initial
+
+    model, curves, _ = small_problem()
+    monkeypatch.setattr(initial, "initial_mesh", lambda *a, **k: pytest.fail("meshing started"))
+    with pytest.raises(MeshoptError, match=r"about \d+ triangles in the domain, fewer than 10.*--scaleref"):
+        mesh_model(model, curves, scaleref=400.0)
+
+
+def test_a_result_with_too_few_triangles_is_not_reported_ok(random_mesh):
+    """optimize on a start whose domain holds only a few triangles: the status says so."""
+    from meshopt_jax._stages import _status
+
+    mesh = random_mesh(3, seed=0)
+    assert mesh.n_triangles < 10
+    assert _status([], mesh).startswith("degenerate:")
+    big = random_mesh(100, seed=0)
+    assert _status([], big) == "ok"
