@@ -8,6 +8,13 @@ projects onto. By default a side is ``free_surface`` when its mean outward norma
 (length-weighted, pointing out of the mesh) points up within 45 degrees, n_z < -|n_x|
 (z is depth, so up is -z): the topography or sea surface at the top; every other side is
 ``absorbing``. ``names`` gives each side its own name instead.
+
+With an absorbing layer kept around the domain (``absorbing_layer``: its triangles), the
+groups describe the outer boundary of the mesh instead: each outer edge goes to the domain
+side its midpoint projects onto (the layer's left edge to the left side, ...), except the
+layer's top beside the free surface (outer edges off the domain curve, facing up within 45
+degrees, at most half an edge below the free surface extended level beyond its ends, `surface_line`),
+which joins the free-surface side nearest it.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ from ._curves import Curve
 from ._errors import MeshoptError
 from ._mesh import Mesh
 
-__all__ = ["boundary_groups", "element_velocity", "edge_normals"]
+__all__ = ["boundary_groups", "element_velocity", "edge_normals", "curve_sides", "surface_line"]
 
 
 def edge_normals(mesh: Mesh, edges: Int[np.ndarray, "k 2"], what: str = "edges") -> Float[np.ndarray, "k 2"]:
@@ -51,15 +58,46 @@ def edge_normals(mesh: Mesh, edges: Int[np.ndarray, "k 2"], what: str = "edges")
     return normal
 
 
+def _side_of_segment(corners: np.ndarray, segment: np.ndarray) -> np.ndarray:
+    if len(corners) == 0:
+        return np.zeros(len(segment), dtype=np.int64)
+    side = np.searchsorted(corners, segment, side="right") - 1
+    side[side < 0] = len(corners) - 1  # before the first corner: the side that wraps round
+    return side.astype(np.int64)
+
+
+def curve_sides(curve: Curve, angle: float = 30.0) -> tuple[Int[np.ndarray, " k"], np.ndarray]:
+    """The sides of a closed curve from its own geometry: ``(side of each segment, up)``,
+    ``up[s]`` True where side s's mean outward normal points up within 45 degrees (the
+    rule `boundary_groups` applies to the mesh edges). Host."""
+    pts = curve.points
+    d = np.roll(pts, -1, axis=0) - pts  # segment i: point i -> i + 1 (the closing one last)
+    area = np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1])
+    outward = np.sign(area) * np.c_[d[:, 1], -d[:, 0]]  # (dz, -dx) points out of a positive loop
+    corners = np.sort(curve.corners(angle))
+    side = _side_of_segment(corners, np.arange(len(pts)))
+    n_sides = max(len(corners), 1)
+    mean = np.array([outward[side == s].sum(axis=0) for s in range(n_sides)]).reshape(-1, 2)
+    return side, mean[:, 1] < -np.abs(mean[:, 0])
+
+
+def surface_line(curve: Curve, angle: float = 30.0) -> tuple[Float[np.ndarray, "p 2"], Int[np.ndarray, " p"]]:
+    """The free surface of a closed curve: the end points of the segments of its upward
+    facing sides (`curve_sides`), sorted by x, and the side of each; empty when no side
+    faces up. Host."""
+    side, up = curve_sides(curve, angle)
+    seg = np.flatnonzero(up[side])
+    pts = curve.points
+    line = np.concatenate([pts[seg], pts[(seg + 1) % len(pts)]])
+    of = np.concatenate([side[seg], side[seg]])
+    order = np.argsort(line[:, 0], kind="stable")
+    return line[order], of[order]
+
+
 def _sides(curve: Curve, mids: np.ndarray, angle: float) -> tuple[np.ndarray, int]:
     """Side index of each point (projected onto the curve) and the number of sides."""
     corners = np.sort(curve.corners(angle))
-    segment = curve.project(mids).segment
-    if len(corners) == 0:
-        return np.zeros(len(mids), dtype=np.int64), 1
-    side = np.searchsorted(corners, segment, side="right") - 1
-    side[side < 0] = len(corners) - 1  # before the first corner: the side that wraps round
-    return side.astype(np.int64), len(corners)
+    return _side_of_segment(corners, curve.project(mids).segment), max(len(corners), 1)
 
 
 def boundary_groups(
@@ -69,6 +107,7 @@ def boundary_groups(
     names: Sequence[str] | None = None,
     *,
     angle: float = 30.0,
+    absorbing_layer: np.ndarray | None = None,
 ) -> dict[str, Int[np.ndarray, "g 2"]]:
     """The domain boundary split into named groups of edges (see the module notes). Host.
 
@@ -78,6 +117,10 @@ def boundary_groups(
     whole curve is one side); sides with the same name form one group. Returns name ->
     (g, 2) int64 edges in the order of ``domain_edges``, groups in the order of first
     appearance (default: ``free_surface`` first, then ``absorbing``); empty groups left out.
+    ``absorbing_layer``: (m,) bool, the triangles of an absorbing layer kept outside the
+    domain curve (``result.layer == result.layer.max()`` with
+    ``InitialMeshOptions.absorbing_width``); the groups then hold the mesh's outer
+    boundary edges (in `Mesh.boundary_edges` order), each side's name as without it.
     """
     if not isinstance(domain_curve, Curve) or not domain_curve.closed:
         raise MeshoptError("domain_curve must be the closed Curve that bounds the domain")
@@ -87,12 +130,16 @@ def boundary_groups(
     normal = edge_normals(mesh, edges, "domain_edges")
     p, q = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
     side, n_sides = _sides(domain_curve, 0.5 * (p + q), angle)
+    layered = absorbing_layer is not None and bool(np.any(absorbing_layer))
     if names is None:
-        length = np.linalg.norm(q - p, axis=1)
-        name_of = []
-        for s in range(n_sides):
-            mean = (normal[side == s] * length[side == s, None]).sum(axis=0)
-            name_of.append("free_surface" if mean[1] < -abs(mean[0]) else "absorbing")
+        if layered:  # the domain edges are inside the mesh now: the curve's own normals
+            name_of = ["free_surface" if u else "absorbing" for u in curve_sides(domain_curve, angle)[1]]
+        else:
+            length = np.linalg.norm(q - p, axis=1)
+            name_of = []
+            for s in range(n_sides):
+                mean = (normal[side == s] * length[side == s, None]).sum(axis=0)
+                name_of.append("free_surface" if mean[1] < -abs(mean[0]) else "absorbing")
         first = {"free_surface": 0, "absorbing": 1}
         order = sorted(set(name_of), key=first.get)
     else:
@@ -104,9 +151,34 @@ def boundary_groups(
                 f"(cut at its corners {corners}), got {list(names)!r}"
             )
         order = list(dict.fromkeys(name_of))
-    label = np.array(name_of, dtype=object)[side]
+    if layered:
+        edges, label = _outer_groups(mesh, domain_curve, edges, np.array(name_of, dtype=object), angle)
+    else:
+        label = np.array(name_of, dtype=object)[side]
     out = {n: edges[label == n] for n in order}
     return {n: e for n, e in out.items() if len(e)}
+
+
+def _outer_groups(mesh: Mesh, curve: Curve, domain_edges: np.ndarray, name_of: np.ndarray, angle: float):
+    """The mesh's outer boundary edges and the side name of each, with an absorbing layer
+    (see the module notes): the side each projects onto; the layer's top beside the free
+    surface takes the name of the free-surface side nearest it."""
+    outer = mesh.boundary_edges().astype(np.int64)
+    p, q = mesh.points[outer[:, 0]], mesh.points[outer[:, 1]]
+    mid = 0.5 * (p + q)
+    side, _ = _sides(curve, mid, angle)
+    label = name_of[side]
+    line, line_side = surface_line(curve, angle)
+    if len(line):
+        n = np.int64(max(mesh.n_points, 1))
+        on_domain = np.isin(np.sort(outer, axis=1) @ [n, 1], np.sort(domain_edges, axis=1) @ [n, 1])
+        normal = edge_normals(mesh, outer, "outer boundary")
+        top = np.interp(mid[:, 0], line[:, 0], line[:, 1])
+        up = normal[:, 1] < -np.abs(normal[:, 0])
+        strip = ~on_domain & up & (mid[:, 1] <= top + 0.5 * np.linalg.norm(q - p, axis=1))
+        nearest = np.where(mid[:, 0] <= line[:, 0].mean(), line_side[0], line_side[-1])
+        label[strip] = name_of[nearest[strip]]
+    return outer, label
 
 
 def element_velocity(mesh: Mesh, model) -> Float[np.ndarray, " m"]:

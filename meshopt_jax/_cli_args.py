@@ -67,6 +67,7 @@ _OPTION_FLAGS = {
     "--max-steps": ("max_steps", "max_steps", int),
     "--max-rounds": ("max_rounds", "max_rounds", int),
     "--allow-large": ("allow_large", "allow_large", bool),
+    "--absorbing-width": ("absorbing_width", "absorbing_width", float),
 }
 
 
@@ -183,6 +184,9 @@ def _add_option_args(run: argparse.ArgumentParser) -> None:
 def _add_output_args(run: argparse.ArgumentParser) -> None:
     run.add_argument("-o", "--output", default="mesh.msh", help="mesh file: .msh (Gmsh 2.2), .vtu, .xdmf")
     run.add_argument("--format", choices=sorted(MESH_FORMATS), help="mesh format, instead of the extension's")
+    run.add_argument("--absorbing-width", type=float, metavar="M",
+                     help="keep an absorbing layer M metres wide beside and below the domain, "
+                     "written as the layer absorbing_layer; the boundary groups then bound it (default 0: none)")
     run.add_argument("--z-up", action="store_true", help="write y = -depth (for y-up tools) instead of y = depth")
     run.add_argument("--specfem", metavar="DIR", help="also write a SPECFEM2D external mesh into DIR")
     run.add_argument("--plot", metavar="PNG", help="picture of the mesh over the velocity model")

@@ -9,16 +9,29 @@ from pathlib import Path
 __all__ = ["write_solver_files", "write_pictures"]
 
 
-def _solver_data(problem, result) -> dict:
-    """The velocity per triangle and the boundary groups of the domain curve's edges
-    (free surface and absorbing sides) that every written file carries."""
+def _absorbing_layer(args, problem, result):
+    """The triangles of the ``--absorbing-width`` layer (outside the domain curve: the
+    last layer), or None when there is none."""
+    from ._regions import inside_domain
+
+    if not getattr(args, "absorbing_width", None):
+        return None
+    outside = ~inside_domain(result.mesh, problem.domain)
+    return outside if outside.any() else None
+
+
+def _solver_data(args, problem, result) -> dict:
+    """The velocity per triangle and the boundary groups (free surface and absorbing sides:
+    of the domain curve's edges, or with ``--absorbing-width`` of the layer's outer edges)
+    that every written file carries."""
     from ._boundary import boundary_groups, element_velocity
 
     domain = problem.domain
     name = domain.label(list(problem.curves).index(domain))
     return {
         "velocity": element_velocity(result.mesh, problem.model),
-        "boundary": boundary_groups(result.mesh, domain, result.curve_edges[name]),
+        "boundary": boundary_groups(result.mesh, domain, result.curve_edges[name],
+                                    absorbing_layer=_absorbing_layer(args, problem, result)),
     }
 
 
@@ -27,9 +40,11 @@ def write_solver_files(args, problem, result) -> list[str]:
     from ._io import write_mesh
     from ._specfem import write_specfem2d
 
-    data = _solver_data(problem, result)
+    data = _solver_data(args, problem, result)
+    layer = _absorbing_layer(args, problem, result)
+    names = {int(result.layer.max()): "absorbing_layer"} if layer is not None else None
     write_mesh(Path(args.output), result.mesh, layer=result.layer, curve_edges=result.curve_edges,
-               file_format=args.format, z_up=bool(args.z_up), **data)
+               file_format=args.format, z_up=bool(args.z_up), layer_names=names, **data)
     written = [str(args.output)]
     if args.specfem:
         write_specfem2d(Path(args.specfem), result.mesh, layer=result.layer, **data)

@@ -33,6 +33,11 @@ class FileMesh(NamedTuple):
     groups: dict[str, np.ndarray]  # name -> (k, 2) int64 edges: the curves, then the boundary groups
     tags: dict[str, int]  # group name -> physical tag (after the layers' 1..n_layers)
     cell_data: dict[str, np.ndarray]  # name -> (m, ...) per triangle: velocity and the extras
+    layer_names: dict[int, str] | None = None  # layer -> its group's name; None / absent: layer_k
+
+    def layer_name(self, k: int) -> str:
+        """The name of layer ``k``'s group: its entry in ``layer_names`` or ``layer_k``."""
+        return (self.layer_names or {}).get(int(k), f"layer_{k}")
 
     @property
     def n_layers(self) -> int:

@@ -35,7 +35,7 @@ def write_gmsh22(path: str, fm: FileMesh) -> None:
 
     cells = [("triangle", fm.triangles)] + [("line", e) for e in fm.groups.values()]
     phys = [fm.layer + 1] + [np.full(len(e), fm.tags[n], dtype=np.int64) for n, e in fm.groups.items()]
-    field_data = {f"layer_{k}": np.array([k + 1, 2]) for k in np.unique(fm.layer).tolist()}
+    field_data = {fm.layer_name(k): np.array([k + 1, 2]) for k in np.unique(fm.layer).tolist()}
     field_data.update({n: np.array([fm.tags[n], 1]) for n in fm.groups})
     data = {"gmsh:physical": phys, "gmsh:geometrical": [p.copy() for p in phys]}
     m = meshio.Mesh(_points3(fm), cells, cell_data=data, field_data=field_data)
@@ -85,7 +85,7 @@ def write_gmsh41(path: str, fm: FileMesh) -> None:
     blocks += [(1, i + 1, 1, e) for i, e in enumerate(fm.groups.values())]
 
     out = ["$MeshFormat", "4.1 0 8", "$EndMeshFormat", "$PhysicalNames", str(len(layers) + len(fm.groups))]
-    out += [f'2 {k + 1} "layer_{k}"' for k in layers]
+    out += [f'2 {k + 1} "{fm.layer_name(k)}"' for k in layers]
     out += [f'1 {fm.tags[n]} "{n}"' for n in fm.groups]
     out += ["$EndPhysicalNames", "$Entities", f"0 {len(fm.groups)} {len(layers)} 0"]
     for i, (name, e) in enumerate(fm.groups.items()):

@@ -256,14 +256,15 @@ def _checked_inputs(model, curves, scaleref, size, options) -> tuple[SizeField, 
     return field, curves, domain
 
 
-def _padded_box(domain: Curve, field: SizeField, padding: float | None) -> Box:
+def _padded_box(domain: Curve, field: SizeField, padding: float | None, layer: float = 0.0) -> Box:
     """The domain's bounding box grown by ``padding`` metres on every side; None: twice
-    the largest scl over the bounding box, room for the vertices to move."""
+    the largest scl over the bounding box, room for the vertices to move, plus the width
+    ``layer`` of an absorbing layer kept around the domain."""
     lo = domain.points.min(axis=0)
     hi = domain.points.max(axis=0)
     if padding is None:
         g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 201), np.linspace(lo[1], hi[1], 201)), -1).reshape(-1, 2)
-        padding = 2.0 * float(field.sample(g).max())
+        padding = 2.0 * float(field.sample(g).max()) + layer
     return (float(lo[0] - padding), float(hi[0] + padding), float(lo[1] - padding), float(hi[1] + padding))
 
 
@@ -300,7 +301,7 @@ def initial_mesh(
     ``Mesh.from_file(path)`` or ``Mesh(points, triangles, fixed, orient=True)``.
     """
     field, curves, domain = _checked_inputs(model, curves, scaleref, size, options)
-    box = _padded_box(domain, field, options.padding)
+    box = _padded_box(domain, field, options.padding, options.absorbing_width)
     corners = np.array([[box[0], box[2]], [box[1], box[2]], [box[1], box[3]], [box[0], box[3]]])
     expected = expected_triangles(field, corners)
     check_triangle_count(expected, limit=options.max_triangles, allow_large=options.allow_large)

@@ -13,7 +13,7 @@ in the file's (x, y)); ``read_mesh(path, z_up=True)`` reads such a file back.
 What a file holds:
 
 * triangles, each layer ``k`` a physical surface group with tag ``k + 1`` named
-  ``layer_k`` (no ``layer`` given: every triangle in ``layer_0``);
+  ``layer_k`` or its ``layer_names`` entry (no ``layer`` given: every triangle in ``layer_0``);
 * each curve, then each boundary group (`boundary_groups`: ``free_surface``,
   ``absorbing``, ...), a group of line elements on its mesh edges, named by it, with
   physical tags after the layers' (``max layer + 2``, ...), so every tag is unique;
@@ -125,7 +125,20 @@ def _check_cell_data(mesh: Mesh, cell_data, velocity) -> dict[str, np.ndarray]:
     return extra
 
 
-def _file_mesh(mesh: Mesh, layer, curve_edges, boundary, cell_data, velocity, z_up: bool) -> FileMesh:
+def _check_layer_names(layer_names, lay: np.ndarray, taken) -> dict[int, str]:
+    """``layer_names`` as {layer: name}: layers that exist, distinct non-empty names that
+    are no line group's."""
+    names = {int(k): v for k, v in dict(layer_names or {}).items()}
+    for k, v in names.items():
+        if not (isinstance(v, str) and v) or k not in set(lay.tolist()):
+            raise MeshoptError(f"layer_names: {k!r}: {v!r} must name a layer of the mesh (0 .. {int(lay.max())}) with a non-empty string")
+    clash = sorted((set(names.values()) & set(taken)) | {v for v in names.values() if list(names.values()).count(v) > 1})
+    if clash:
+        raise MeshoptError(f"layer_names: the name {clash[0]!r} is taken (by another layer or a line group); rename it")
+    return names
+
+
+def _file_mesh(mesh: Mesh, layer, curve_edges, boundary, cell_data, velocity, z_up: bool, layer_names=None) -> FileMesh:
     """Everything write_mesh writes, checked, in the file's axes."""
     lay = _check_layer(mesh, layer)
     groups = _edge_groups(mesh, curve_edges, "curve_edges")
@@ -142,7 +155,7 @@ def _file_mesh(mesh: Mesh, layer, curve_edges, boundary, cell_data, velocity, z_
     if z_up:  # y = -depth mirrors the mesh: keep the triangles counter-clockwise in (x, y)
         pts[:, 1] = -pts[:, 1]
         tri = tri[:, [0, 2, 1]]
-    return FileMesh(pts, tri, lay, groups, tags, extra)
+    return FileMesh(pts, tri, lay, groups, tags, extra, _check_layer_names(layer_names, lay, groups))
 
 
 def write_mesh(
@@ -156,6 +169,7 @@ def write_mesh(
     velocity: Float[np.ndarray, " m"] | None = None,
     z_up: bool = False,
     boundary: Mapping[str, Int[np.ndarray, "k 2"]] | None = None,
+    layer_names: Mapping[int, str] | None = None,
 ) -> None:
     """Write a mesh with its layer tags, line groups and cell data (see the module notes). Host.
 
@@ -166,11 +180,13 @@ def write_mesh(
     groups, the boundary groups after the curves; ``velocity``: (m,) per triangle (e.g.
     `element_velocity`), the cell data ``velocity``. Axes: x right, z = depth down, written
     as y = z; ``z_up=True`` writes y = -depth (a y-up view shows the model upright).
+    ``layer_names``: {layer: name} for groups not called ``layer_k`` (the command line
+    names an absorbing layer ``absorbing_layer``).
     The file appears whole or not at all (written to a temporary file, then renamed).
     """
     path = os.fspath(path)
     fmt = mesh_format(path, file_format)
-    fm = _file_mesh(mesh, layer, curve_edges, boundary, cell_data, velocity, bool(z_up))
+    fm = _file_mesh(mesh, layer, curve_edges, boundary, cell_data, velocity, bool(z_up), layer_names)
     check_folder(path)
     if fmt == "xdmf":
         write_xdmf(path, fm, _quality(mesh))

@@ -280,7 +280,15 @@ class InitialMeshOptions:
 
     Attributes:
         padding: metres added on every side of the domain's bounding box; None: twice the
-            largest scl over it, so the domain stays inside the mesh while vertices move.
+            largest scl over it plus ``absorbing_width``, so the domain (and the layer)
+            stays inside the mesh while vertices move.
+        absorbing_width: metres of the padding kept as an absorbing layer around the
+            domain (SeismicMesh's domain padding), tagged as the last layer; 0: none (the
+            mesh is trimmed to the domain curve). Only the sides and the bottom are padded:
+            the layer keeps the triangles outside the domain within this distance of its
+            curve and below its free surface (the upward-facing sides, extended level
+            beyond their ends; see `_regions.trim`). An explicit ``padding`` must be at least
+            this wide; the default padding grows with it.
         seed: the mesh is a deterministic function of the inputs and the seed.
         iterations, delaunay_iterations: DistMesh steps on nearest-neighbour bars, then
             on Delaunay edges.
@@ -291,6 +299,7 @@ class InitialMeshOptions:
     """
 
     padding: float | None = None
+    absorbing_width: float = 0.0
     seed: int = 0
     iterations: int = 50
     delaunay_iterations: int = 15
@@ -299,8 +308,14 @@ class InitialMeshOptions:
     allow_large: bool = False
 
     def __post_init__(self):
+        _set(self, absorbing_width=_number(self.absorbing_width, "absorbing_width"))
         if self.padding is not None:
             _set(self, padding=_number(self.padding, "padding"))
+            if self.padding < self.absorbing_width:
+                raise MeshoptError(
+                    f"padding ({self.padding:g} m) must be at least absorbing_width ({self.absorbing_width:g} m): "
+                    "the layer is kept from the padding (leave padding None to size it with the layer)"
+                )
         _set(self, seed=_integer(self.seed, "seed", low=0))
         _set(self, iterations=_integer(self.iterations, "iterations", low=0))
         _set(self, delaunay_iterations=_integer(self.delaunay_iterations, "delaunay_iterations", low=0))

@@ -2,7 +2,9 @@
 
 The chain edges of the curves (`_conform`) cut the triangles of the padded box into
 connected regions, the layers a wave solver assigns materials to; the triangles whose
-centroid lies outside the closed domain curve are then removed (thesis figure 5-9).
+centroid lies outside the closed domain curve are then removed (thesis figure 5-9), or,
+with an absorbing layer (``InitialMeshOptions.absorbing_width``), kept where they lie
+within that distance of the curve beside or below the domain (`absorbing_layer`).
 """
 
 from __future__ import annotations
@@ -13,12 +15,13 @@ from matplotlib.path import Path
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from ._boundary import surface_line
 from ._conform import chain_edges
 from ._curves import Curve
 from ._errors import MeshoptError
 from ._mesh import Mesh
 
-__all__ = ["layers", "renumber_layers", "inside_domain", "trim", "edges_in"]
+__all__ = ["layers", "renumber_layers", "inside_domain", "absorbing_layer", "trim", "edges_in"]
 
 
 def layers(mesh: Mesh, chains: dict[str, Int[np.ndarray, " c"]]) -> Int[np.ndarray, " m"]:
@@ -76,22 +79,55 @@ def inside_domain(mesh: Mesh, domain: Curve) -> np.ndarray:
     return Path(domain.loop_points()).contains_points(mesh.points[mesh.triangles].mean(axis=1))
 
 
-def trim(mesh: Mesh, domain: Curve) -> tuple[Mesh, np.ndarray, np.ndarray]:
-    """Remove the triangles whose centroid lies outside the closed domain curve (figure 5-9).
+def absorbing_layer(mesh: Mesh, domain: Curve, width: float, inside: np.ndarray | None = None) -> np.ndarray:
+    """``(m,)`` bool: the triangles of an absorbing layer ``width`` metres wide around the
+    domain, padding its sides and bottom only (as SeismicMesh pads a domain): centroid
+    outside the domain curve, within ``width`` of it, and not above its free surface (the
+    upward-facing sides, `_boundary.surface_line`, extended level beyond their ends; a
+    curve with no such side is padded all round). A triangle with no edge shared with the
+    domain or the rest of the layer is left out (host)."""
+    inside = inside_domain(mesh, domain) if inside is None else inside
+    if not width > 0:
+        return np.zeros(len(inside), dtype=bool)
+    c = mesh.points[mesh.triangles].mean(axis=1)
+    keep = ~inside
+    keep[keep] = domain.project(c[keep]).distance <= width
+    line, _ = surface_line(domain)
+    if len(line):
+        keep &= c[:, 1] >= np.interp(c[:, 0], line[:, 0], line[:, 1])
+    nb = mesh.neighbours()
+    for _ in range(3):  # drop layer triangles joined to the kept mesh by a vertex at most
+        kept = inside | keep
+        lonely = keep & ~np.any((nb >= 0) & kept[np.maximum(nb, 0)], axis=1)
+        if not lonely.any():
+            break
+        keep &= ~lonely
+    return keep
+
+
+def trim(mesh: Mesh, domain: Curve, width: float = 0.0) -> tuple[Mesh, np.ndarray, np.ndarray]:
+    """Remove the triangles whose centroid lies outside the closed domain curve (figure 5-9),
+    except, with ``width`` > 0, those of the absorbing layer around it (`absorbing_layer`).
 
     Returns ``(mesh, kept_triangles, vertex_map)``; ``vertex_map[old]`` is the new index
-    or -1 for a dropped vertex.
+    or -1 for a dropped vertex. The domain's triangles and vertices come first, numbered as
+    without the layer; the layer's follow.
     """
-    kept = np.flatnonzero(inside_domain(mesh, domain))
+    inside = inside_domain(mesh, domain)
+    kept = np.flatnonzero(inside)
     if len(kept) == 0:
         raise MeshoptError(
             f"no triangle lies inside the domain curve {domain.name!r}: the mesh must cover the "
             "domain (the first closed curve of curves)"
         )
+    extra = np.flatnonzero(absorbing_layer(mesh, domain, width, inside))
     used = np.unique(mesh.triangles[kept])
+    more = np.setdiff1d(np.unique(mesh.triangles[extra]), used) if len(extra) else np.zeros(0, np.int64)
     vmap = np.full(mesh.n_points, -1, np.int64)
     vmap[used] = np.arange(len(used))
-    return Mesh(mesh.points[used], vmap[mesh.triangles[kept]]), kept, vmap
+    vmap[more] = len(used) + np.arange(len(more))
+    kept = np.concatenate([kept, extra])
+    return Mesh(mesh.points[np.concatenate([used, more])], vmap[mesh.triangles[kept]]), kept, vmap
 
 
 def edges_in(chains: dict[str, np.ndarray], vertex_map: np.ndarray) -> dict[str, np.ndarray]:

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions
 from ._problem import Problem
-from ._mesh import radius_ratios_host
+from ._mesh import Mesh, radius_ratios_host
 from ._records import SolveRecord
 from ._result import MeshResult
 from ._state import MeshState
@@ -151,7 +151,11 @@ def _polish_solve(problem: Problem, state: MeshState, k: int, w3p):
 
 def finish(problem: Problem, state: MeshState, records: Records) -> MeshResult:
     """The last stage: chains and layers on the padded mesh, the mesh trimmed to the domain
-    (figure 5-9), layers renumbered top down; returns the result (no later stage needs a state)."""
+    (figure 5-9), layers renumbered top down; returns the result (no later stage needs a state).
+
+    With ``InitialMeshOptions.absorbing_width`` the trim keeps the absorbing layer around
+    the domain (`_regions.absorbing_layer`): its triangles follow the domain's (which are
+    the same as without it) and form one more layer, numbered after the others."""
     mesh = state.mesh
     if problem.curves:
         chains = conform.curve_chains(mesh, problem.curves)
@@ -159,12 +163,17 @@ def finish(problem: Problem, state: MeshState, records: Records) -> MeshResult:
     else:
         chains = {}
         layer_full = np.zeros(mesh.n_triangles, np.int32)
-    cut, kept_tri, vertex_map = regions.trim(mesh, problem.domain)
+    cut, kept_tri, vertex_map = regions.trim(mesh, problem.domain, problem.options.initial.absorbing_width)
+    n_domain = int(np.count_nonzero(regions.inside_domain(mesh, problem.domain)))
+    domain_tri = cut.triangles[:n_domain]
+    domain_mesh = Mesh(cut.points[: int(domain_tri.max()) + 1], domain_tri) if n_domain < cut.n_triangles else cut
+    layer = regions.renumber_layers(layer_full[kept_tri[:n_domain]], domain_mesh)
+    layer = np.concatenate([layer, np.full(cut.n_triangles - n_domain, int(layer.max()) + 1, np.int32)])
     status = _status(records, cut)
     problem.report("done", {"triangles": cut.n_triangles, "points": cut.n_points, "status": status})
     return MeshResult(
         mesh=cut,
-        layer=regions.renumber_layers(layer_full[kept_tri], cut),
+        layer=layer.astype(np.int32),
         curve_edges=regions.edges_in(chains, vertex_map),
         records=tuple(_cumulative(records)),
         status=status,

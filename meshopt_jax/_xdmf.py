@@ -88,7 +88,7 @@ def write_xdmf(path: str, fm: FileMesh, quality: dict[str, np.ndarray]) -> None:
             facets = facets_path(cells_file)
             meshio.write(facets, meshio.Mesh(fm.points, [("line", edges)], cell_data={"group": [tags]}))
             _add_information(facets, {n: fm.tags[n] for n in fm.groups})
-            names = {"layer": {f"layer_{k}": k for k in np.unique(fm.layer).tolist()}, "group": dict(fm.tags)}
+            names = {"layer": {fm.layer_name(k): k for k in np.unique(fm.layer).tolist()}, "group": dict(fm.tags)}
             with open(groups_path(cells_file), "w") as f:
                 json.dump(names, f, indent=1)
     except ModuleNotFoundError as err:  # meshio's XDMF writer needs h5py
