@@ -132,11 +132,11 @@ class Curve:
             hit = _crossing_pair(pts)
             if hit is not None:
                 i, j = hit
+                at = intersections(pts[[i, (i + 1) % len(pts)]], pts[[j, (j + 1) % len(pts)]])  # the crossing itself
                 raise MeshoptError(
                     f"{label}: the closed curve crosses itself: segment {i} "
                     f"(points {i}-{(i + 1) % len(pts)}) meets segment {j} (points {j}-{(j + 1) % len(pts)}) "
-                    f"near {tuple(np.round(pts[j], 6).tolist())}"
-                )
+                    f"at {tuple(np.round(at[0] if len(at) else pts[j], 6).tolist())}")
         pts.setflags(write=False)
         object.__setattr__(self, "points", pts)
         object.__setattr__(self, "closed", bool(self.closed))

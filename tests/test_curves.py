@@ -58,6 +58,13 @@ def test_validation(points, closed, match):
         Curve(points, closed=closed, name="c")
 
 
+def test_the_self_crossing_message_names_the_crossing_point():
+    # a bow tie: segments 0 (0,0)-(2000,990) and 2 (2000,0)-(0,990) cross at (1000, 495)
+    bow = np.array([[0.0, 0.0], [2000.0, 990.0], [2000.0, 0.0], [0.0, 990.0]])
+    with pytest.raises(MeshoptError, match=r"at \(1000\.0, 495\.0\)"):
+        Curve(bow, closed=True, name="domain")
+
+
 def test_touching_closed_curve_is_rejected_but_open_figure_eight_is_allowed():
     # vertex 4 touches segment 0-1 at (5, 0)
     touch = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [5.0, 10.0], [5.0, 0.0 + 0.0], [0.0, 10.0]])
