@@ -22,6 +22,7 @@ from ._options import Options
 from ._polygons import bucket_size
 from ._progress import reporter
 from ._solvers import SolverOptions, check_solver_size
+from ._state import frozen_array
 
 __all__ = ["Problem", "solver_scale", "check_inputs", "resolve_size", "stage_reporter"]
 
@@ -52,12 +53,6 @@ def resolve_size(model, scaleref, size) -> sizing.SizeField:
     if scaleref is None:
         raise MeshoptError("give scaleref (eq. 5-1, metres) or a SizeField as size=")
     return sizing.size_field(model, scaleref=scaleref)
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a)
-    a.setflags(write=False)
-    return a
 
 
 def _corner_mask(points: np.ndarray) -> np.ndarray:
@@ -159,11 +154,11 @@ class Problem:
             size=size, grid=grid, origin=origin, spacing=spacing,
             curves=tuple(curves), domain=domain, scaled_curves=scaled,
             scale=scale,
-            vscale=_frozen(size.sample(np.asarray(mesh.points)) / scale),
-            knots=(_frozen(knots[0]), _frozen(knots[1])),
+            vscale=frozen_array(size.sample(np.asarray(mesh.points)) / scale),
+            knots=(frozen_array(knots[0]), frozen_array(knots[1])),
             n_triangles=mesh.n_triangles,
-            corners=_frozen(_corner_mask(mesh.points)),
-            key_fixed=_frozen(_at_key_points(mesh.points, curves) if not snap else np.zeros(mesh.n_points, bool)),
+            corners=frozen_array(_corner_mask(mesh.points)),
+            key_fixed=frozen_array(_at_key_points(mesh.points, curves) if not snap else np.zeros(mesh.n_points, bool)),
             report=stage_reporter(progress),
         )
 

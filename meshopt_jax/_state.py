@@ -11,12 +11,17 @@ from jaxtyping import Bool, Float, Int
 
 from ._mesh import Mesh
 
-__all__ = ["MeshState"]
+__all__ = ["MeshState", "frozen_array"]
 
 
-def _frozen(a):
+def frozen_array(a):
+    """A read-only array of ``a`` (None stays None): a copy, unless ``a`` already owns
+    read-only data, which nothing can change (so a state passes it on without copying:
+    every ``replace`` would otherwise copy the points, triangles and masks again)."""
     if a is None:
         return None
+    if isinstance(a, np.ndarray) and a.flags.owndata and not a.flags.writeable:
+        return a
     a = np.array(a)
     a.setflags(write=False)
     return a
@@ -62,8 +67,8 @@ class MeshState:
 
     def __post_init__(self):
         for name in ("points", "triangles", "fixed", "snapped", "at_key", "inside"):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
-        object.__setattr__(self, "chains", types.MappingProxyType({k: _frozen(v) for k, v in dict(self.chains).items()}))
+            object.__setattr__(self, name, frozen_array(getattr(self, name)))
+        object.__setattr__(self, "chains", types.MappingProxyType({k: frozen_array(v) for k, v in dict(self.chains).items()}))
 
     def replace(self, **changes) -> MeshState:
         """A new state with ``changes``; while the triangles stay, the new state's Mesh
