@@ -87,3 +87,10 @@ def test_private_modules_import_on_their_own():
 def test_the_package_error_is_a_value_error():
     assert issubclass(meshopt_jax.MeshoptError, ValueError)
     assert meshopt_jax.MeshoptError.__module__ == "meshopt_jax._errors"
+
+
+def test_curves_from_velocity_is_public():
+    # issue 20 item 4: interfaces from the velocity model, in the flat namespace
+    for name in ("curves_from_velocity", "jump_levels"):
+        assert name in meshopt_jax.__all__
+        assert getattr(meshopt_jax, name).__module__ == "meshopt_jax._contours"
