@@ -84,12 +84,17 @@ def _cmd_run(args) -> int:
 
 
 def _write_outputs(args, problem, result) -> list[str]:
-    """The mesh, the report (stdout and --report) and the pictures; the paths written."""
+    """The mesh, the report (stdout and --report; with --specfem the quads' quality too)
+    and the pictures; the paths written."""
     from ._cli_outputs import write_pictures, write_solver_files
     from ._quality import quality_report
 
     written = write_solver_files(args, problem, result)
     report = quality_report(result.mesh, problem.model, problem.curves, size=problem.size)
+    if args.specfem:  # the quads SPECFEM2D gets, beside the triangles' shape
+        from ._specfem import quad_report, triangles_to_quads
+
+        report["specfem_quads"] = quad_report(*triangles_to_quads(result.mesh))
     print(report)
     _write_report(report, args.report)
     written += [args.report] if args.report else []

@@ -38,7 +38,12 @@ from ._errors import MeshoptError
 from ._files import atomic_folder
 from ._mesh import Mesh
 
-__all__ = ["triangles_to_quads", "quad_quality", "write_specfem2d", "SPECFEM2D_FILES"]
+__all__ = ["triangles_to_quads", "quad_quality", "quad_report", "write_specfem2d", "SPECFEM2D_FILES", "SKEWNESS_LIMIT"]
+
+#: equiangle skewness (largest departure of a corner from 90 degrees, over 90) at which
+#: SPECFEM3D's check_mesh_quality calls a mesh bad ("max skewness >= 0.75"): corners
+#: outside (22.5, 157.5) degrees. SPECFEM2D checks no angles; it is the same method.
+SKEWNESS_LIMIT = 0.75
 
 SPECFEM2D_FILES = (
     "nodes_coords_file", "mesh_file", "materials_file", "free_surface_file", "absorbing_surface_file",
@@ -84,6 +89,23 @@ def quad_quality(nodes: Float[np.ndarray, "N 2"], quads: Int[np.ndarray, "q 4"])
         "min_angle": ang.min(axis=1),
         "max_angle": ang.max(axis=1),
         "scaled_jacobian": (sign * cross / norms).min(axis=1),
+    }
+
+
+def quad_report(nodes: Float[np.ndarray, "N 2"], quads: Int[np.ndarray, "q 4"]) -> dict:
+    """The quads' quality for the command line's report (`quad_quality`): their count,
+    ``scaled_jacobian`` min and mean, the smallest and largest corner angle (degrees), the
+    largest equiangle skewness and the count of quads beyond `SKEWNESS_LIMIT`, i.e. with a
+    corner outside (22.5, 157.5) degrees. Plain floats and ints (JSON). Host."""
+    qq = quad_quality(nodes, quads)
+    skew = np.maximum(qq["max_angle"] - 90.0, 90.0 - qq["min_angle"]) / 90.0  # (q,)
+    lo, hi = 90.0 * (1.0 - SKEWNESS_LIMIT), 90.0 * (1.0 + SKEWNESS_LIMIT)
+    return {
+        "count": int(len(skew)),
+        "scaled_jacobian": {"min": float(qq["scaled_jacobian"].min()), "mean": float(qq["scaled_jacobian"].mean())},
+        "angles": {"min": float(qq["min_angle"].min()), "max": float(qq["max_angle"].max())},
+        "skewness_max": float(skew.max()),
+        f"outside_{lo:g}_{hi:g}": int(np.sum(skew >= SKEWNESS_LIMIT)),
     }
 
 
