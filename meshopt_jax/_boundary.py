@@ -7,7 +7,9 @@ its first corner; each domain edge goes to the side of the curve segment its mid
 projects onto. By default a side is ``free_surface`` when its mean outward normal
 (length-weighted, pointing out of the mesh) points up within 45 degrees, n_z < -|n_x|
 (z is depth, so up is -z): the topography or sea surface at the top; every other side is
-``absorbing``. ``names`` gives each side its own name instead.
+``absorbing``. ``names`` gives each side its own name instead: a list in the curve's order,
+or by the way the sides face, ``{"top": ..., "left": ..., "right": ..., "bottom": ...}``
+(`side_names`; the curves file's ``"sides"``).
 
 With an absorbing layer kept around the domain (``absorbing_layer``: its triangles), the
 groups describe the outer boundary of the mesh instead: each outer edge goes to the domain
@@ -19,7 +21,7 @@ which joins the free-surface side nearest it.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from jaxtyping import Float, Int
@@ -28,7 +30,13 @@ from ._curves import Curve
 from ._errors import MeshoptError
 from ._mesh import Mesh
 
-__all__ = ["boundary_groups", "element_velocity", "edge_normals", "curve_sides", "surface_line"]
+__all__ = [
+    "boundary_groups", "element_velocity", "edge_normals", "curve_sides", "surface_line", "side_directions",
+    "side_names", "free_surface_names", "SIDE_KEYS",
+]
+
+#: the keys of a ``{direction: name}`` side naming (the curves file's ``"sides"``)
+SIDE_KEYS = ("top", "bottom", "left", "right")
 
 
 def edge_normals(mesh: Mesh, edges: Int[np.ndarray, "k 2"], what: str = "edges") -> Float[np.ndarray, "k 2"]:
@@ -66,10 +74,8 @@ def _side_of_segment(corners: np.ndarray, segment: np.ndarray) -> np.ndarray:
     return side.astype(np.int64)
 
 
-def curve_sides(curve: Curve, angle: float = 30.0) -> tuple[Int[np.ndarray, " k"], np.ndarray]:
-    """The sides of a closed curve from its own geometry: ``(side of each segment, up)``,
-    ``up[s]`` True where side s's mean outward normal points up within 45 degrees (the
-    rule `boundary_groups` applies to the mesh edges). Host."""
+def _side_normals(curve: Curve, angle: float) -> tuple[Int[np.ndarray, " k"], np.ndarray]:
+    """The side of each segment of a closed curve and each side's summed outward normal (s, 2)."""
     pts = curve.points
     d = np.roll(pts, -1, axis=0) - pts  # segment i: point i -> i + 1 (the closing one last)
     area = np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1])
@@ -77,8 +83,52 @@ def curve_sides(curve: Curve, angle: float = 30.0) -> tuple[Int[np.ndarray, " k"
     corners = np.sort(curve.corners(angle))
     side = _side_of_segment(corners, np.arange(len(pts)))
     n_sides = max(len(corners), 1)
-    mean = np.array([outward[side == s].sum(axis=0) for s in range(n_sides)]).reshape(-1, 2)
+    return side, np.array([outward[side == s].sum(axis=0) for s in range(n_sides)]).reshape(-1, 2)
+
+
+def curve_sides(curve: Curve, angle: float = 30.0) -> tuple[Int[np.ndarray, " k"], np.ndarray]:
+    """The sides of a closed curve from its own geometry: ``(side of each segment, up)``,
+    ``up[s]`` True where side s's mean outward normal points up within 45 degrees (the
+    rule `boundary_groups` applies to the mesh edges). Host."""
+    side, mean = _side_normals(curve, angle)
     return side, mean[:, 1] < -np.abs(mean[:, 0])
+
+
+def side_directions(curve: Curve, angle: float = 30.0) -> list[str]:
+    """The way each side of a closed curve faces (`curve_sides`' order): ``top``,
+    ``bottom``, ``left`` or ``right``, whichever its mean outward normal is nearest (z is
+    depth: ``top`` is -z; a tie between up or down and a side goes to the side, as
+    SPECFEM2D's absorbing edges do). Host."""
+    _, mean = _side_normals(curve, angle)
+    return ["top" if nz < -abs(nx) else "bottom" if nz > abs(nx) else "right" if nx > 0 else "left"
+            for nx, nz in mean.tolist()]
+
+
+def side_names(curve: Curve, sides: Mapping[str, str], angle: float = 30.0) -> list[str]:
+    """One name per side of a closed curve from a ``{direction: name}`` mapping (the curves
+    file's ``"sides"``, keys in `SIDE_KEYS`); a side whose direction is not given keeps its
+    default name (``free_surface`` facing up, else ``absorbing``). `MeshoptError` for an
+    unknown key or a direction no side faces. Host."""
+    facing = side_directions(curve, angle)
+    for key in sides:
+        if key not in SIDE_KEYS:
+            raise MeshoptError(f"sides: unknown key {key!r}; use {', '.join(SIDE_KEYS)}")
+        if key not in facing:
+            raise MeshoptError(f"sides: no side of the domain curve faces {key} (its sides face {', '.join(facing)})")
+    return [sides.get(f, "free_surface" if f == "top" else "absorbing") for f in facing]
+
+
+def free_surface_names(
+    curve: Curve, names: Sequence[str] | Mapping[str, str] | None, angle: float = 30.0
+) -> tuple[str, ...]:
+    """The boundary groups a SPECFEM2D folder puts in its free-surface file: the names of
+    the sides facing up and of no other side, and ``free_surface``; never ``absorbing``. Host."""
+    if names is None:
+        return ("free_surface",)
+    per_side = side_names(curve, names, angle) if isinstance(names, Mapping) else list(names)
+    up = set(np.flatnonzero(curve_sides(curve, angle)[1]).tolist())
+    top = {n for s, n in enumerate(per_side) if s in up} - {n for s, n in enumerate(per_side) if s not in up}
+    return tuple(sorted((top | {"free_surface"}) - {"absorbing"}))
 
 
 def surface_line(curve: Curve, angle: float = 30.0) -> tuple[Float[np.ndarray, "p 2"], Int[np.ndarray, " p"]]:
@@ -104,7 +154,7 @@ def boundary_groups(
     mesh: Mesh,
     domain_curve: Curve,
     domain_edges: Int[np.ndarray, "k 2"],
-    names: Sequence[str] | None = None,
+    names: Sequence[str] | Mapping[str, str] | None = None,
     *,
     angle: float = 30.0,
     absorbing_layer: np.ndarray | None = None,
@@ -114,7 +164,9 @@ def boundary_groups(
     ``domain_curve``: the closed curve that bounds the mesh; ``domain_edges``: its (k, 2)
     mesh edges (``result.curve_edges["domain"]``). ``names``: one name per side, in the
     curve's order from its first corner (turn > ``angle`` degrees; with no corner, the
-    whole curve is one side); sides with the same name form one group. Returns name ->
+    whole curve is one side), or a ``{direction: name}`` mapping (`side_names`: ``top``,
+    ``bottom``, ``left``, ``right``, by the way each side faces); sides with the same
+    name form one group. Returns name ->
     (g, 2) int64 edges in the order of ``domain_edges``, groups in the order of first
     appearance (default: ``free_surface`` first, then ``absorbing``); empty groups left out.
     ``absorbing_layer``: (m,) bool, the triangles of an absorbing layer kept outside the
@@ -143,6 +195,8 @@ def boundary_groups(
         first = {"free_surface": 0, "absorbing": 1}
         order = sorted(set(name_of), key=first.get)
     else:
+        if isinstance(names, Mapping):
+            names = side_names(domain_curve, names, angle)
         name_of = [names] if isinstance(names, str) else list(names)
         if len(name_of) != n_sides or not all(isinstance(n, str) and n for n in name_of):
             corners = domain_curve.points[np.sort(domain_curve.corners(angle))].tolist()

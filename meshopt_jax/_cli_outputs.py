@@ -21,22 +21,23 @@ def _absorbing_layer(args, problem, result):
 
 
 def _solver_data(args, problem, result) -> dict:
-    """The velocity per triangle and the boundary groups (free surface and absorbing sides:
-    of the domain curve's edges, or with ``--absorbing-width`` of the layer's outer edges)
-    that every written file carries."""
+    """The velocity per triangle and the boundary groups (free surface and absorbing sides,
+    or the curves file's ``"sides"`` names: of the domain curve's edges, or with
+    ``--absorbing-width`` of the layer's outer edges) that every written file carries."""
     from ._boundary import boundary_groups, element_velocity
 
     domain = problem.domain
     name = domain.label(list(problem.curves).index(domain))
     return {
         "velocity": element_velocity(result.mesh, problem.model),
-        "boundary": boundary_groups(result.mesh, domain, result.curve_edges[name],
+        "boundary": boundary_groups(result.mesh, domain, result.curve_edges[name], names=problem.sides,
                                     absorbing_layer=_absorbing_layer(args, problem, result)),
     }
 
 
 def write_solver_files(args, problem, result) -> list[str]:
     """The mesh file (``-o``, ``--format``, ``--z-up``) and the ``--specfem`` folder; the paths written."""
+    from ._boundary import free_surface_names
     from ._io import write_mesh
     from ._specfem import write_specfem2d
 
@@ -47,7 +48,8 @@ def write_solver_files(args, problem, result) -> list[str]:
                file_format=args.format, z_up=bool(args.z_up), layer_names=names, **data)
     written = [str(args.output)]
     if args.specfem:
-        write_specfem2d(Path(args.specfem), result.mesh, layer=result.layer, **data)
+        free = free_surface_names(problem.domain, problem.sides)  # the upward sides, whatever their names
+        write_specfem2d(Path(args.specfem), result.mesh, layer=result.layer, free_surface=free, **data)
         written.append(str(args.specfem))
     return written
 

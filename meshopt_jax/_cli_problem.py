@@ -18,7 +18,10 @@ from ._curves import Curve, domain_curve
 from ._errors import MeshoptError
 from ._sizing import SizeField, VelocityModel, expected_triangles, size_field
 
-__all__ = ["CliProblem", "load_problem", "check_size", "announce", "rough_seconds", "MIN_TRIANGLES"]
+__all__ = [
+    "CliProblem", "load_problem", "check_size", "expected_counts", "layer_outline", "announce", "rough_seconds",
+    "MIN_TRIANGLES",
+]
 
 #: fewer expected triangles in the domain than this is refused: no mesh worth the name
 MIN_TRIANGLES = 50
@@ -48,6 +51,7 @@ class CliProblem:
     name: str
     size_flag: str
     scaleref: float | None
+    sides: dict[str, str] | None = None  # the curves file's "sides": {direction: name}
 
     @property
     def domain(self) -> Curve:
@@ -91,7 +95,7 @@ def _check_inside(model: VelocityModel, curves, transposed: bool) -> None:
 
 def _model_and_curves(args):
     from . import _examples as examples
-    from ._io import read_curves
+    from ._io import read_curves, read_sides
 
     positive(args.water_velocity, "--water-velocity", "m/s")
     for v in args.spacing or ():
@@ -103,12 +107,12 @@ def _model_and_curves(args):
         if not args.curves:
             raise MeshoptError("--velocity needs --curves FILE (the domain curve at least)")
         model = _read_velocity(args)
-        return model, tuple(read_curves(args.curves)), Path(args.velocity).stem, None
+        return model, tuple(read_curves(args.curves)), Path(args.velocity).stem, None, read_sides(args.curves)
     if args.transpose or args.spacing or args.water_velocity is not None:
         raise MeshoptError("--transpose, --spacing and --water-velocity apply to --velocity FILE, not a built-in model")
     ex = examples.load(model_name or "model2")
     curves = tuple(read_curves(args.curves)) if args.curves else tuple(ex.curves)
-    return ex.model, curves, ex.name, ex.scaleref
+    return ex.model, curves, ex.name, ex.scaleref, read_sides(args.curves) if args.curves else {}
 
 
 def _size(args, model, scaleref) -> tuple[SizeField, str, float | None]:
@@ -137,21 +141,65 @@ def _size(args, model, scaleref) -> tuple[SizeField, str, float | None]:
 
 def load_problem(args) -> CliProblem:
     """The model, curves and size field of ``run`` or ``quality``; MeshoptError naming the flag."""
-    model, curves, name, scaleref = _model_and_curves(args)
-    domain_curve(curves)  # a closed curve first of all
+    model, curves, name, scaleref, sides = _model_and_curves(args)
+    domain = domain_curve(curves)  # a closed curve first of all
+    _check_sides(args, domain, sides)
     _check_inside(model, curves, bool(args.transpose))
     size, flag, scaleref = _size(args, model, scaleref)
-    return CliProblem(model, curves, size, name, flag, scaleref)
+    return CliProblem(model, curves, size, name, flag, scaleref, sides or None)
 
 
-def _padded_corners(domain: Curve, size: SizeField) -> np.ndarray:
-    """The box the initial mesh covers with its default padding (twice the largest scl on
-    every side, as ``initial_mesh`` pads)."""
+def _check_sides(args, domain: Curve, sides: dict[str, str]) -> None:
+    """The curves file's side names fit its domain curve and the layer's name, before the run."""
+    from ._boundary import side_names
+
+    if not sides:
+        return
+    try:
+        side_names(domain, sides)
+    except MeshoptError as err:
+        raise MeshoptError(f"curves file {args.curves}: {err}") from None
+    if getattr(args, "absorbing_width", None) and "absorbing_layer" in sides.values():
+        raise MeshoptError(f"curves file {args.curves}: 'sides' may not use the name 'absorbing_layer', "
+                           "the --absorbing-width layer's; rename it")
+
+
+def _padded_corners(domain: Curve, size: SizeField, initial) -> np.ndarray:
+    """The box the initial mesh covers (`_initial._padded_box`'s): the bounding box grown by
+    ``initial.padding``, or by twice the largest scl plus the absorbing layer's width."""
     lo, hi = domain.points.min(axis=0), domain.points.max(axis=0)
-    g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 201), np.linspace(lo[1], hi[1], 201)), -1).reshape(-1, 2)
-    pad = 2.0 * float(size.sample(g).max())
+    pad = initial.padding
+    if pad is None:
+        g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 201), np.linspace(lo[1], hi[1], 201)), -1).reshape(-1, 2)
+        pad = 2.0 * float(size.sample(g).max()) + initial.absorbing_width
     (x0, z0), (x1, z1) = lo - pad, hi + pad
     return np.array([[x0, z0], [x1, z0], [x1, z1], [x0, z1]])
+
+
+def layer_outline(domain: Curve, width: float) -> np.ndarray:
+    """(k, 2) a polygon around the domain and its absorbing layer ``width`` metres wide
+    (`_regions.absorbing_layer`): the free surface extended level to ``width`` beyond the
+    bounding box's sides, down them to ``width`` below its bottom. It has square corners
+    where the layer's are round and follows the bounding box, not the curve, so it over-counts
+    a domain that is not a box. A curve with no upward side: the box grown all round."""
+    from ._boundary import surface_line
+
+    lo, hi = domain.points.min(axis=0) - width, domain.points.max(axis=0) + width
+    line, _ = surface_line(domain)
+    if not len(line):
+        return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    line = line[np.sort(np.unique(line, axis=0, return_index=True)[1])]  # (p, 2) by x, once each
+    return np.vstack([[lo[0], line[0, 1]], line, [[hi[0], line[-1, 1]], [hi[0], hi[1]], [lo[0], hi[1]]]])
+
+
+def expected_counts(problem: CliProblem, options) -> tuple[float, float, float]:
+    """About how many triangles: ``(in the domain, in the absorbing layer, in the padded
+    box of the initial mesh)``; the layer's 0 without ``--absorbing-width``."""
+    inside = expected_triangles(problem.size, problem.domain.points)
+    width = options.initial.absorbing_width
+    layer = max(expected_triangles(problem.size, layer_outline(problem.domain, width)) - inside, 0.0) if width > 0 else 0.0
+    padded = expected_triangles(problem.size, _padded_corners(problem.domain, problem.size, options.initial))
+    return inside, layer, padded
 
 
 def _suggest(problem: CliProblem, count: float, target: float) -> str:
@@ -162,18 +210,19 @@ def _suggest(problem: CliProblem, count: float, target: float) -> str:
 
 def check_size(problem: CliProblem, options) -> float:
     """The expected triangle count in the domain, refused below MIN_TRIANGLES or (with the
-    padding the initial mesh adds) above the limit without --allow-large."""
-    inside = expected_triangles(problem.size, problem.domain.points)
+    padding the initial mesh adds, an absorbing layer's included) above the limit without
+    --allow-large."""
+    inside, layer, padded = expected_counts(problem, options)
     flag = problem.size_flag
     if not inside >= MIN_TRIANGLES:
         raise MeshoptError(
             f"{flag} gives about {inside:,.0f} triangles in the domain, fewer than {MIN_TRIANGLES}: "
             f"lower {flag.split(' /')[0]} for a finer mesh{_suggest(problem, inside, 1000)}")
-    padded = expected_triangles(problem.size, _padded_corners(problem.domain, problem.size))
     limit = options.initial.max_triangles
     if padded > limit and not options.initial.allow_large:
+        wide = f" and the --absorbing-width {options.initial.absorbing_width:g} m layer" if layer else ""
         raise MeshoptError(
-            f"{flag} gives about {inside:,.0f} triangles in the domain ({padded:,.0f} with the padding around it), "
+            f"{flag} gives about {inside:,.0f} triangles in the domain ({padded:,.0f} with the padding{wide} around it), "
             f"more than the limit of {limit:,.0f}: raise {flag.split(' /')[0]} for a coarser mesh"
             f"{_suggest(problem, padded, limit / 2)}, or pass --allow-large if you mean it")
     return inside
@@ -186,9 +235,11 @@ def rough_seconds(triangles: float, options) -> float:
 
 
 def announce(problem: CliProblem, options) -> str:
-    """The line printed before the run: what, how many triangles, roughly how long."""
-    n = expected_triangles(problem.size, problem.domain.points)
-    secs = rough_seconds(n, options)
+    """The line printed before the run: what, how many triangles (the absorbing layer's
+    apart), roughly how long."""
+    n, layer, _ = expected_counts(problem, options)
+    secs = rough_seconds(n + layer, options)
     took = f"{secs:.0f} s" if secs < 120 else f"{secs / 60:.0f} min"
-    return (f"meshing {problem.name}: about {n:,.0f} triangles, {len(problem.curves)} curve{'' if len(problem.curves) == 1 else 's'}; roughly {took} "
+    extra = f" + {layer:,.0f} in the absorbing layer" if layer else ""
+    return (f"meshing {problem.name}: about {n:,.0f} triangles{extra}, {len(problem.curves)} curve{'' if len(problem.curves) == 1 else 's'}; roughly {took} "
             f"on 2 cores ({options.solve.solver}, {options.energy.gradient} gradient)")

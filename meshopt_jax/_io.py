@@ -33,7 +33,9 @@ order.
 
 A curves file (`read_curves`, `write_curves`) is a JSON list of objects, one per curve,
 in metres (x right, z depth down): ``{"name": str, "closed": bool, "points": [[x, z],
-...]}``; ``{"curves": [...]}`` is read too.
+...]}``; ``{"curves": [...]}`` is read too, and ``{"curves": [...], "sides": {"top":
+"free_surface", "left": "absorbing_left", ...}}`` names the domain's sides (`read_sides`;
+keys ``top``, ``bottom``, ``left``, ``right``: the way a side faces, `_boundary.side_names`).
 
 Bad input (an unknown format, a missing folder, a file without triangles, a malformed
 curves file) raises `MeshoptError` with a message that names the argument and the problem.
@@ -49,6 +51,7 @@ from pathlib import Path
 import numpy as np
 from jaxtyping import Float, Int
 
+from ._boundary import SIDE_KEYS
 from ._curves import Curve
 from ._errors import MeshoptError
 from ._files import FileMesh, atomic_path, check_folder
@@ -56,7 +59,7 @@ from ._gmsh import write_gmsh22, write_gmsh41
 from ._mesh import Mesh
 from ._xdmf import read_facets, write_xdmf
 
-__all__ = ["write_mesh", "read_mesh", "mesh_format", "read_curves", "write_curves"]
+__all__ = ["write_mesh", "read_mesh", "mesh_format", "read_curves", "read_sides", "write_curves"]
 
 _FORMATS = {".msh": "gmsh22", ".vtu": "vtu", ".xdmf": "xdmf"}
 _ALIASES = {"gmsh22": "gmsh22", "gmsh2": "gmsh22", "2.2": "gmsh22", "gmsh": "gmsh41", "gmsh41": "gmsh41",
@@ -357,9 +360,8 @@ def _curve_item(item, k: int, path) -> Curve:
         raise MeshoptError(f"{where} ({name}): {err}") from None
 
 
-def read_curves(path) -> list[Curve]:
-    """Curves from a JSON file (see the module notes); raises `MeshoptError` naming the
-    file and the problem. Host."""
+def _load_curves_file(path):
+    """The parsed JSON of a curves file: ``(curve items, sides or None)``; each error names the file."""
     try:
         text = Path(path).read_text()
     except FileNotFoundError:
@@ -370,17 +372,57 @@ def read_curves(path) -> list[Curve]:
         data = json.loads(text)
     except json.JSONDecodeError as err:
         raise MeshoptError(f"curves file {path} is not valid JSON: {err}") from None
+    sides = None
     if isinstance(data, dict) and "curves" in data:
-        data = data["curves"]
+        unknown = sorted(set(data) - {"curves", "sides"})
+        if unknown:
+            raise MeshoptError(f"curves file {path}: unknown key {unknown[0]!r}; the object holds 'curves' and 'sides'")
+        data, sides = data["curves"], data.get("sides")
     if not isinstance(data, list) or not data:
         raise MeshoptError(f"curves file {path} must hold a non-empty list of curve objects")
-    return [_curve_item(item, k, path) for k, item in enumerate(data)]
+    return data, sides
 
 
-def write_curves(path, curves: Sequence[Curve]) -> None:
-    """Write curves in the format `read_curves` reads (unnamed curves as ``curve_<k>``). Host."""
+def read_curves(path) -> list[Curve]:
+    """Curves from a JSON file (see the module notes); raises `MeshoptError` naming the
+    file and the problem. Host."""
+    items, _ = _load_curves_file(path)
+    return [_curve_item(item, k, path) for k, item in enumerate(items)]
+
+
+def _check_sides(sides, path, curves: Sequence[Curve]) -> dict[str, str]:
+    """The ``"sides"`` of a curves file: keys in SIDE_KEYS, values usable as group names."""
+    if not isinstance(sides, dict):
+        raise MeshoptError(f"curves file {path}: 'sides' must be an object such as "
+                           '{"top": "free_surface", "left": "absorbing_left"}, got ' + type(sides).__name__)
+    taken = {c.name for c in curves if c.name}
+    for key, name in sides.items():
+        if key not in SIDE_KEYS:
+            raise MeshoptError(f"curves file {path}: 'sides' key {key!r} is not one of {', '.join(SIDE_KEYS)}")
+        if not isinstance(name, str) or not name or any(ch in name for ch in '"\n'):
+            raise MeshoptError(f"curves file {path}: 'sides' {key!r} must be a non-empty name without quotes or "
+                               f"newlines, got {name!r}")
+        if name in taken:
+            raise MeshoptError(f"curves file {path}: 'sides' {key!r}: {name!r} is the name of a curve; rename it")
+    return dict(sides)
+
+
+def read_sides(path) -> dict[str, str]:
+    """The user's names for the domain's sides in a curves file (its ``"sides"`` object,
+    see the module notes), ``{}`` when it has none; `MeshoptError` naming the file and the
+    bad key. The names go to `boundary_groups` as ``names=``. Host."""
+    items, sides = _load_curves_file(path)
+    if sides is None:
+        return {}
+    return _check_sides(sides, path, [_curve_item(item, k, path) for k, item in enumerate(items)])
+
+
+def write_curves(path, curves: Sequence[Curve], sides: Mapping[str, str] | None = None) -> None:
+    """Write curves in the format `read_curves` reads (unnamed curves as ``curve_<k>``),
+    with ``sides`` (`read_sides`) as ``{"curves": [...], "sides": {...}}``. Host."""
     items = [
         {"name": c.name if c.name else f"curve_{k}", "closed": bool(c.closed), "points": np.asarray(c.points).tolist()}
         for k, c in enumerate(curves)
     ]
-    Path(path).write_text(json.dumps(items, indent=1))
+    data = {"curves": items, "sides": _check_sides(dict(sides), path, curves)} if sides else items
+    Path(path).write_text(json.dumps(data, indent=1))

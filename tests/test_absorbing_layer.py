@@ -145,3 +145,36 @@ def test_layer_names_in_every_format(layered, tmp_path):
         mj.write_mesh(tmp_path / "d.msh", res.mesh, layer=res.layer, layer_names={k + 1: "x"})
     with pytest.raises(MeshoptError, match="is taken"):
         mj.write_mesh(tmp_path / "d.msh", res.mesh, layer=res.layer, layer_names={0: "x", 1: "x"})
+
+
+def test_size_check_counts_the_layer(tmp_path, capsys):
+    """The up-front estimate with --absorbing-width: the layer's count (the size field over
+    the layer's outline) against a run's actual layer, and the padded box grown by the
+    width for the limit. Measured on this problem (actual / estimated layer triangles):
+    0.99 (scl 15 m, 40 m), 0.95 (15 m, 100 m), 0.96 (7 m, 60 m), 1.64 (10 m, 80 m), up to
+    3.5 at scl 30 m where the domain's own estimate is 2.2x low: within 2x at >= 200."""
+    from meshopt_jax._cli_problem import check_size, expected_counts, load_problem
+
+    model, curves, scaleref = small_problem()
+    np.save(tmp_path / "vp.npy", model.vp)
+    mj.write_curves(tmp_path / "curves.json", curves)
+    out = tmp_path / "m.msh"
+    base = ["run", "--velocity", str(tmp_path / "vp.npy"), "--spacing", "10", "10", "--curves",
+            str(tmp_path / "curves.json"), "--scaleref", str(scaleref), "--max-steps", "20", "-o", str(out)]
+    parse = cli.build_parser().parse_args
+    plain_args, wide_args = parse(base), parse(base + ["--absorbing-width", "100"])
+    problem = load_problem(wide_args)
+    inside, layer, padded = expected_counts(problem, cli.options_from_args(wide_args))
+    inside0, layer0, padded0 = expected_counts(problem, cli.options_from_args(plain_args))
+    assert inside == inside0 and layer0 == 0.0 and padded > padded0 + layer
+    assert cli.main(base + ["--absorbing-width", "100"]) in (0, 1)  # 1: a status other than ok, the mesh written
+    assert f"+ {layer:,.0f} in the absorbing layer" in capsys.readouterr().err.splitlines()[0]
+    mesh, lay, _ = read_mesh(out)
+    actual = int((lay == lay.max()).sum())
+    assert 0.5 < actual / layer < 2.0 and 0.5 < (mesh.n_triangles - actual) / inside < 2.0
+    # the limit counts the wider box: a limit between the two refuses the layer only
+    limit = 0.5 * (padded0 + padded)
+    opts = lambda args: cli.options_from_args(args).replace(max_triangles=limit)
+    assert check_size(problem, opts(plain_args)) == inside
+    with pytest.raises(MeshoptError, match=r"with the padding and the --absorbing-width 100 m layer around it"):
+        check_size(problem, opts(wide_args))

@@ -412,3 +412,79 @@ def test_readme_own_model_example_runs(tmp_path):
                         tmp_path / "curves.json", "--scaleref", "40", "--hmin", "15", "--hmax", "80", "--grade", "0.3",
                         "--max-steps", "20", "-o", tmp_path / "cli.msh")
     assert again.returncode == 0, again.stderr[-2000:]
+
+
+# ----------------------------------------------------------------------------- solver files: quads, side names
+
+SIDES = {"top": "topography", "left": "absorbing_left", "right": "absorbing_right", "bottom": "absorbing_bottom"}
+
+
+def _quad_angles(xz, quads):
+    """(q, 4) corner angles (degrees) from the written nodes and quads, by the law of cosines."""
+    p = xz[quads]
+    a, b = np.roll(p, 1, axis=1) - p, np.roll(p, -1, axis=1) - p
+    cos = np.sum(a * b, axis=-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+@pytest.mark.slow
+def test_console_script_reports_the_specfem_quads(small_files, tmp_path):
+    d, scaleref = small_files
+    out, data, rep = tmp_path / "m.msh", tmp_path / "DATA", tmp_path / "r.json"
+    done = _run_script(*_small_argv(d, scaleref, "-o", out, "--specfem", data, "--report", rep, "-q"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    quads = np.loadtxt(data / "mesh_file", skiprows=1, dtype=int) - 1
+    xz = np.loadtxt(data / "nodes_coords_file", skiprows=1)
+    ang = _quad_angles(xz, quads)  # the written quads are convex: arccos gives their corners
+    assert np.allclose(ang.sum(axis=1), 360.0)
+    sj = np.sin(np.radians(ang)).min(axis=1)
+    outside = np.any((ang <= 22.5) | (ang >= 157.5), axis=1)
+    got = json.loads(rep.read_text())["specfem_quads"]
+    assert got["count"] == len(quads) == 3 * read_mesh(out)[0].n_triangles
+    assert got["angles"]["min"] == pytest.approx(ang.min(), abs=1e-7)
+    assert got["angles"]["max"] == pytest.approx(ang.max(), abs=1e-7)
+    assert got["scaled_jacobian"] == pytest.approx({"min": sj.min(), "mean": sj.mean()}, abs=1e-9)
+    assert got["outside_22.5_157.5"] == int(outside.sum())
+    assert "specfem_quads.angles.min" in done.stdout and "angles.min" in done.stdout  # beside the triangles'
+    plain = _run_script(*_small_argv(d, scaleref, "--max-steps", "20", "-o", tmp_path / "n.msh", "-q"))
+    assert plain.returncode in (0, 1) and "q.mean" in plain.stdout and "specfem_quads" not in plain.stdout
+
+
+@pytest.mark.parametrize("fmt", ["gmsh22", "gmsh41", "vtu", "xdmf"])
+def test_curves_file_sides_reach_every_written_file(small_files, small_result, tmp_path, monkeypatch, fmt):
+    d, scaleref = small_files
+    model, curves, _ = small_problem()
+    write_curves(tmp_path / "named.json", curves, sides=SIDES)
+    monkeypatch.setattr(meshopt_jax, "mesh_model", lambda *a, **kw: small_result)
+    out = tmp_path / ("m" + {"gmsh22": ".msh", "gmsh41": ".msh", "vtu": ".vtu", "xdmf": ".xdmf"}[fmt])
+    argv = ["run", "--velocity", str(d / "vp.npy"), "--spacing", "10", "10", "--curves", str(tmp_path / "named.json"),
+            "--scaleref", str(scaleref), "-o", str(out), "--format", fmt, "--specfem", str(tmp_path / "DATA"), "-q"]
+    assert cli.main(argv) == 0
+    mesh, _, groups = read_mesh(out)
+    assert set(SIDES.values()) <= set(groups) and not {"free_surface", "absorbing"} & set(groups)
+    p = mesh.points
+    on = lambda name, axis, value: np.allclose(p[groups[name]][..., axis], value)
+    assert on("absorbing_left", 0, 0.0) and on("absorbing_right", 0, 600.0) and on("absorbing_bottom", 1, 400.0)
+    top = p[groups["topography"]].reshape(-1, 2)
+    assert np.allclose(top[:, 1], 120.0 + 0.1 * top[:, 0])  # on the sea floor
+    # SPECFEM2D: the renamed top is still its free surface, the renamed sides absorbing
+    n_free = int((tmp_path / "DATA" / "free_surface_file").read_text().split()[0])
+    n_abs = int((tmp_path / "DATA" / "absorbing_surface_file").read_text().split()[0])
+    assert n_free == 2 * len(groups["topography"])
+    assert n_abs == 2 * sum(len(groups[n]) for n in SIDES.values() if n != "topography")
+
+
+def test_curves_file_sides_refused_before_the_run(small_files, tmp_path, capsys):
+    d, scaleref = small_files
+    model, curves, _ = small_problem()
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"curves": json.loads((d / "curves.json").read_text()), "sides": {"north": "x"}}))
+    argv = ["run", "--velocity", str(d / "vp.npy"), "--spacing", "10", "10", "--scaleref", str(scaleref),
+            "-o", str(tmp_path / "m.msh")]
+    assert cli.main(argv + ["--curves", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"meshopt-jax: error: curves file {bad}: 'sides' key 'north' is not one of top, bottom, left, right"]
+    write_curves(tmp_path / "layer.json", curves, sides={"bottom": "absorbing_layer"})
+    assert cli.main(argv + ["--curves", str(tmp_path / "layer.json"), "--absorbing-width", "30"]) == 2
+    assert "'sides' may not use the name 'absorbing_layer'" in capsys.readouterr().err
+    assert not (tmp_path / "m.msh").exists()

@@ -6,7 +6,7 @@ import json
 
 from meshopt_jax._curves import Curve
 from meshopt_jax._errors import MeshoptError
-from meshopt_jax._io import mesh_format, meshio_read, read_curves, read_mesh, write_curves, write_mesh
+from meshopt_jax._io import mesh_format, meshio_read, read_curves, read_mesh, read_sides, write_curves, write_mesh
 from meshopt_jax._mesh import Mesh
 
 
@@ -190,3 +190,52 @@ def test_curves_file_passes_on_the_curve_checks(tmp_path):
     (tmp_path / "c.json").write_text(json.dumps([{"name": "bow", "closed": True, "points": bow}]))
     with pytest.raises(MeshoptError, match=r"c\.json: curve 0 \(bow\): "):
         read_curves(tmp_path / "c.json")
+
+
+SIDES = {"top": "topography", "left": "absorbing_left", "right": "absorbing_right", "bottom": "absorbing_bottom"}
+_DOMAIN = '{"name": "domain", "closed": true, "points": [[0, 100], [600, 160], [600, 400], [0, 400]]}'
+
+
+def test_sides_round_trip(tmp_path):
+    curves = [Curve(np.array([[0.0, 100.0], [600.0, 160.0], [600.0, 400.0], [0.0, 400.0]]), closed=True, name="domain")]
+    write_curves(tmp_path / "s.json", curves, sides=SIDES)
+    data = json.loads((tmp_path / "s.json").read_text())
+    assert data["sides"] == SIDES and data["curves"][0]["name"] == "domain"
+    assert read_sides(tmp_path / "s.json") == SIDES
+    back = read_curves(tmp_path / "s.json")
+    np.testing.assert_array_equal(back[0].points, curves[0].points)
+    write_curves(tmp_path / "plain.json", curves)  # without sides: the plain list, as before
+    assert isinstance(json.loads((tmp_path / "plain.json").read_text()), list)
+    assert read_sides(tmp_path / "plain.json") == {}
+    # a partial naming keeps the other sides' defaults (boundary_groups' side_names)
+    write_curves(tmp_path / "t.json", curves, sides={"top": "sea_floor"})
+    assert read_sides(tmp_path / "t.json") == {"top": "sea_floor"}
+
+
+@pytest.mark.parametrize(
+    "sides, message",
+    [
+        ('{"up": "x"}', r"c\.json: 'sides' key 'up' is not one of top, bottom, left, right"),
+        ('{"top": ""}', r"c\.json: 'sides' 'top' must be a non-empty name"),
+        ('{"left": 3}', r"c\.json: 'sides' 'left' must be a non-empty name"),
+        ('{"left": "a\\"b"}', r"c\.json: 'sides' 'left' must be a non-empty name without quotes"),
+        ('{"bottom": "domain"}', r"c\.json: 'sides' 'bottom': 'domain' is the name of a curve"),
+        ('["top", "left"]', r"c\.json: 'sides' must be an object such as"),
+    ],
+)
+def test_sides_errors_name_the_file_and_the_key(tmp_path, sides, message):
+    path = tmp_path / "c.json"
+    path.write_text('{"curves": [' + _DOMAIN + '], "sides": ' + sides + "}")
+    with pytest.raises(MeshoptError, match=message):
+        read_sides(path)
+    read_curves(path)  # the curves themselves still read
+
+
+def test_curves_object_refuses_an_unknown_key(tmp_path):
+    path = tmp_path / "c.json"
+    path.write_text('{"curves": [' + _DOMAIN + '], "side": {"top": "x"}}')  # a typo of "sides"
+    with pytest.raises(MeshoptError, match=r"c\.json: unknown key 'side'; the object holds 'curves' and 'sides'"):
+        read_curves(path)
+    with pytest.raises(MeshoptError, match="'sides' key 'up' is not one of top"):  # the writer checks too
+        write_curves(tmp_path / "w.json", [], sides={"up": "x"})
+    assert not (tmp_path / "w.json").exists()

@@ -8,9 +8,12 @@ import numpy as np
 import pytest
 
 import meshopt_jax as mj
+from meshopt_jax._boundary import free_surface_names, side_directions, side_names
+from meshopt_jax._curves import Curve
 from meshopt_jax._errors import MeshoptError
 from meshopt_jax._io import meshio_read, read_mesh, write_mesh
 from meshopt_jax._mesh import Mesh
+from meshopt_jax._specfem import quad_report
 from test_io import two_layer_mesh
 
 
@@ -62,6 +65,42 @@ def test_boundary_groups_with_names_and_bad_input(model2):
         mj.boundary_groups(result.mesh, domain, [[0, 0]])
     with pytest.raises(MeshoptError, match="domain_curve must be the closed Curve"):
         mj.boundary_groups(result.mesh, ex.curves[1] if not ex.curves[1].closed else None, dom)
+
+
+def test_boundary_groups_named_by_the_way_the_sides_face(model2):
+    ex, result, domain, _ = model2
+    dom = result.curve_edges["domain"]
+    assert side_directions(domain) == ["top", "right", "bottom", "left"]  # model2's sides from its first corner
+    by_list = mj.boundary_groups(result.mesh, domain, dom, names=["t", "r", "b", "l"])
+    by_way = mj.boundary_groups(result.mesh, domain, dom, names={"left": "l", "bottom": "b", "top": "t", "right": "r"})
+    assert list(by_way) == list(by_list) and all(np.array_equal(by_way[k], by_list[k]) for k in by_list)
+    # a direction not given keeps its default name: the other sides stay one absorbing group
+    part = mj.boundary_groups(result.mesh, domain, dom, names={"top": "topography"})
+    plain = mj.boundary_groups(result.mesh, domain, dom)
+    assert list(part) == ["topography", "absorbing"]
+    assert np.array_equal(part["topography"], plain["free_surface"]) and np.array_equal(part["absorbing"], plain["absorbing"])
+    with pytest.raises(MeshoptError, match="sides: unknown key 'up'; use top, bottom, left, right"):
+        mj.boundary_groups(result.mesh, domain, dom, names={"up": "x"})
+
+
+def test_side_names_and_the_specfem_free_surface_on_simple_curves():
+    # a triangle with its top side flat (z is depth): it faces up, the slanted sides left and right
+    tri = Curve(np.array([[0.0, 0.0], [100.0, 0.0], [50.0, 80.0]]), closed=True, name="domain")
+    facing = side_directions(tri)
+    assert sorted(facing) == ["left", "right", "top"]
+    names = side_names(tri, {"left": "west"})
+    assert [n for f, n in zip(facing, names) if f == "left"] == ["west"]
+    assert [n for f, n in zip(facing, names) if f == "top"] == ["free_surface"]
+    assert [n for f, n in zip(facing, names) if f == "right"] == ["absorbing"]
+    with pytest.raises(MeshoptError, match="no side of the domain curve faces bottom"):
+        side_names(tri, {"bottom": "floor"})
+    # SPECFEM2D's free-surface file: the upward side whatever its name, unless it is called absorbing
+    assert free_surface_names(tri, None) == ("free_surface",)
+    assert set(free_surface_names(tri, {"top": "topography"})) == {"topography", "free_surface"}
+    assert "absorbing" not in free_surface_names(tri, {"top": "absorbing"})
+    up = facing.index("top")
+    shared = ["edge" if k == up or facing[k] == "left" else "other" for k in range(3)]
+    assert "edge" not in free_surface_names(tri, shared)  # a name the top shares with a side stays absorbing
 
 
 def test_element_velocity_is_the_model_at_the_centroids(model2):
@@ -204,6 +243,24 @@ def test_equilateral_triangle_gives_quads_of_60_90_120_90_degrees():
     np.testing.assert_allclose(qq["min_angle"], 60.0)
     np.testing.assert_allclose(qq["max_angle"], 120.0)
     np.testing.assert_allclose(qq["scaled_jacobian"], np.sin(np.radians(60.0)))
+    report = quad_report(nodes, quads)  # skewness max(120 - 90, 90 - 60) / 90 = 1/3
+    assert report["count"] == 3 and report["outside_22.5_157.5"] == 0
+    assert report["angles"] == pytest.approx({"min": 60.0, "max": 120.0})
+    assert report["skewness_max"] == pytest.approx(1 / 3)
+    assert report["scaled_jacobian"] == pytest.approx({"min": np.sin(np.radians(60.0)), "mean": np.sin(np.radians(60.0))})
+
+
+def test_quad_report_counts_the_quads_beyond_specfems_skewness_limit():
+    # a flat triangle (angles about 11, 11, 158 degrees, apex (5, 1)): the base quads keep the
+    # 11-degree corners; the apex quad's corner at the centroid (5, 1/3), between the edge
+    # midpoints (2.5, 0.5) and (7.5, 0.5), is 180 - 2 atan((1/6) / 2.5) degrees
+    flat = Mesh(np.array([[0.0, 0.0], [10.0, 0.0], [5.0, 1.0]]), np.array([[0, 1, 2]]), orient=True)
+    nodes, quads = mj.triangles_to_quads(flat)
+    report = quad_report(nodes, quads)
+    corner, widest = np.degrees(np.arctan2(1.0, 5.0)), 180.0 - 2.0 * np.degrees(np.arctan2(1.0 / 6.0, 2.5))
+    assert report["angles"]["min"] == pytest.approx(corner) and report["angles"]["max"] == pytest.approx(widest)
+    assert report["outside_22.5_157.5"] == 3
+    assert report["skewness_max"] == pytest.approx((widest - 90) / 90)
 
 
 def _read_table(path):
