@@ -262,11 +262,12 @@ def _check_levels(levels, model: VelocityModel) -> tuple[float, ...]:
 
 
 def _names(pieces: list) -> list[str]:
-    """'vp=2250' for a level's longest piece, 'vp=2250_2', ... for the others (unique labels)."""
+    """'vp=2250' for a level's longest piece, 'vp=2250_2', ... for the others: unique
+    labels, the level rounded to whole m/s (to 3 digits under 100 m/s)."""
     seen: dict[str, int] = {}
     out = []
     for level, _, _ in pieces:
-        base = f"vp={level:.6g}"
+        base = f"vp={level:.0f}" if level >= 100.0 else f"vp={level:.3g}"
         seen[base] = seen.get(base, 0) + 1
         out.append(base if seen[base] == 1 else f"{base}_{seen[base]}")
     return out
@@ -302,7 +303,7 @@ def curves_from_velocity(
             distance to the exact curve from 2.6 to 1.8 m (SMOOTHING_CELLS).
 
     Returns the curves by ascending level, each level's pieces longest first, named
-    ``"vp=2250"`` (``"vp=2250_2"``, ... for more pieces on one level). A model without
+    ``"vp=2250"`` (the level to whole m/s; ``"vp=2250_2"``, ... for more pieces on one). A model without
     jumps gives an empty tuple. The curves' ends on the model's edges lie exactly on them;
     a piece that stops inside (a pinch-out, a fault) ends within a grid cell of the curve
     it meets, which `mesh_model`'s join step (``CurveOptions.join_tolerance``) closes.
