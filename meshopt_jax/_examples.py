@@ -1,4 +1,5 @@
-"""Built-in synthetic models after the thesis's figures 5-1, 5-10, 5-14 and 5-15 (host, NumPy).
+"""Built-in synthetic models after the thesis's figures 5-1, 5-10, 5-14 and 5-15, and one in
+the spirit of real data (``faulted``) whose horizons come from the velocity grid (host, NumPy).
 
 All share a 4000 m x 2000 m grid (x right, z depth down) and a domain closed by three
 straight sides on the model's left, right and bottom edges, below a topography. The
@@ -13,6 +14,7 @@ import functools
 
 import numpy as np
 
+from ._contours import curves_from_velocity
 from ._curves import Curve
 from ._errors import MeshoptError
 from ._sizing import VelocityModel
@@ -169,11 +171,74 @@ def _example_zigzag_smooth() -> Example:
     )
 
 
+# ----------------------------------------------------------------------------- faulted
+
+_F_FAULT = (2700.0, 500.0, 65.0, 90.0)  # a normal fault: through (x, z), dip (degrees), throw (m)
+_F_PINCH = 900.0  # layer 2 thins to nothing towards this x (from 160 m at x = 2500)
+
+
+def _rough_topography(x: np.ndarray) -> np.ndarray:
+    """A rough sea floor, depth about 310 to 530 m: wavelengths 2900 m down to 130 m
+    (under 3 element edges at the water's scl of 28 m)."""
+    return (420.0 + 70.0 * np.sin(2 * np.pi * x / 2900.0 + 0.4) + 25.0 * np.sin(2 * np.pi * x / 610.0 + 1.3)
+            + 12.0 * np.sin(2 * np.pi * x / 270.0 + 0.2) + 6.0 * np.sin(2 * np.pi * x / 130.0 + 2.1))
+
+
+def _fold(x: np.ndarray) -> np.ndarray:
+    """An anticline 140 m high at x = 1800 on a gentle 2500 m undulation (negative is up)."""
+    return -140.0 * np.exp(-(((x - 1800.0) / 700.0) ** 2)) + 40.0 * np.sin(2 * np.pi * x / 2500.0)
+
+
+def _f_horizons(X: np.ndarray, Z: np.ndarray) -> list[np.ndarray]:
+    """Depths of the four horizons below each node (the hanging wall's moved down by the throw)."""
+    x0, z0, dip, throw = _F_FAULT
+    hanging = X > x0 + (Z - z0) / np.tan(np.radians(dip))  # right of the fault plane
+    h1 = 820.0 + _fold(X)
+    h2 = h1 + 160.0 * np.clip((X - _F_PINCH) / 1600.0, 0.0, 1.0)  # the pinch-out: layer 2's base
+    h3 = h1 + 420.0
+    h4 = 1560.0 + 0.6 * _fold(X)
+    return [np.where(hanging, h + throw, h) for h in (h1, h2, h3, h4)]
+
+
+def _faulted_model(spacing: float = 8.0) -> VelocityModel:
+    x, z, X, Z = _grid(spacing)
+    top = _rough_topography(X)
+    h1, h2, h3, h4 = _f_horizons(X, Z)
+    # jumps of 20 % (sea floor), 23 %, 12 %, 15 % and 13 % (the base), gradients inside
+    vp = np.full(X.shape, 3900.0)
+    vp = np.where(Z < h4, 3300.0 + 0.2 * (Z - h3), vp)
+    vp = np.where(Z < h3, 2750.0 + 0.3 * (Z - h2), vp)
+    vp = np.where(Z < h2, 2450.0, vp)
+    vp = np.where(Z < h1, 1800.0 + 0.5 * (Z - top), vp)
+    return VelocityModel(np.where(Z < top, WATER, vp), (spacing, spacing))
+
+
+def _example_faulted() -> Example:
+    model = _faulted_model()
+    found = curves_from_velocity(model, scaleref=28.0)
+    # the lowest level is the sea floor's (water over 1800 m/s): the domain's top, drawn
+    # from the topography itself; the others are the horizons
+    floor = found[0].name
+    horizons = tuple(c for c in found if c.name != floor and not c.name.startswith(f"{floor}_"))
+    xc = np.linspace(0.0, WIDTH, 401)  # 10 m apart: the 130 m roughness keeps its shape
+    return Example(
+        name="faulted",
+        model=model,
+        domain=_domain(np.column_stack([xc, _rough_topography(xc)])),
+        interfaces=horizons,
+        scaleref=28.0,
+        description="rough sea floor over folded layers cut by a normal fault, a pinch-out; "
+        "horizons from curves_from_velocity",
+        padding=112.0,
+    )
+
+
 _BUILDERS = {
     "model1": _example_model1,
     "model2": _example_model2,
     "zigzag": _example_zigzag,
     "zigzag_smooth": _example_zigzag_smooth,
+    "faulted": _example_faulted,
 }
 
 
