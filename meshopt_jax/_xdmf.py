@@ -16,6 +16,10 @@ lines together, which dolfinx cannot read, and it drops field data (its writer l
 * ``mesh_groups.json``: ``{"layer": {"layer_0": 0, ...}, "group": {name: tag, ...}}``, the
   names for a reader without meshio.
 
+The HDF5 data are not compressed: meshio's default gzip filter is one the HDF5 inside
+DOLFINx's binary wheel (dolfinx-solver-real 0.11) lacks ("Failed to read HDF5 data",
+looking for a filter plugin), so such a file does not read there (tests/test_dolfinx.py).
+
 dolfinx: ``XDMFFile(comm, "mesh.xdmf", "r").read_mesh(name="Grid")`` and, for the
 facets, ``XDMFFile(comm, "mesh_facets.xdmf", "r").read_meshtags(mesh, name="Grid")``
 after ``mesh.topology.create_connectivity(1, 2)``.
@@ -84,9 +88,10 @@ def write_xdmf(path: str, fm: FileMesh, quality: dict[str, np.ndarray]) -> None:
     try:
         with atomic_folder(folder) as tmp:
             cells_file = os.path.join(tmp, base)
-            meshio.write(cells_file, meshio.Mesh(fm.points, [("triangle", fm.triangles)], cell_data=cell_data))
+            meshio.write(cells_file, meshio.Mesh(fm.points, [("triangle", fm.triangles)], cell_data=cell_data),
+                         compression=None)
             facets = facets_path(cells_file)
-            meshio.write(facets, meshio.Mesh(fm.points, [("line", edges)], cell_data={"group": [tags]}))
+            meshio.write(facets, meshio.Mesh(fm.points, [("line", edges)], cell_data={"group": [tags]}), compression=None)
             _add_information(facets, {n: fm.tags[n] for n in fm.groups})
             names = {"layer": {fm.layer_name(k): k for k in np.unique(fm.layer).tolist()}, "group": dict(fm.tags)}
             with open(groups_path(cells_file), "w") as f:
