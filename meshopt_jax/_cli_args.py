@@ -36,6 +36,8 @@ curves file (JSON): a list of objects, one per curve, in metres (x right, z = de
   [{"name": "domain", "closed": true,  "points": [[0, 500], [4000, 500], [4000, 2000], [0, 2000]]},
    {"name": "horizon", "closed": false, "points": [[0, 900], [2000, 950], [4000, 900]]}]
 The first closed curve bounds the domain; open ones are interfaces or faults.
+{"curves": [...], "sides": {"top": "free_surface", "left": "absorbing_left", ...}} names
+  the domain's sides (keys top, bottom, left, right: the way each faces) in the files.
 
 exit status: 0 done; 1 mesh written but the optimiser's status is not ok, or the mesh is
 degenerate and not written (on stderr); 2 bad input (one line on stderr); 130 interrupted (Ctrl-C).
