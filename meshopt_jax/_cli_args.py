@@ -51,6 +51,8 @@ EXAMPLES = {
     "model2": (28.0, 3, "figure 5-10: model 1's domain with three close interfaces and velocity jumps across them"),
     "zigzag": (32.0, 0, "figure 5-14: model 1 with a topography of sharp corners (40 m period) smaller than the elements"),
     "zigzag_smooth": (32.0, 0, "figure 5-15: the zigzag topography smoothed (Gaussian, 40 m of arc length)"),
+    "faulted": (28.0, 4, "rough sea floor over folded layers cut by a normal fault, a pinch-out; "
+                "horizons from curves_from_velocity"),
 }
 
 #: the mesh formats of ``--format`` and the extension that picks each (``_io.mesh_format``'s)
