@@ -40,6 +40,7 @@ _EXPORTS = {
     "_result": ("MeshResult",),
     "_plotting": ("plot_comparison", "plot_histograms", "plot_history", "plot_mesh", "plot_model"),
     "_quality": ("curve_distances", "quality_report"),
+    "_operator": ("TimeStep", "stable_time_step"),
     "_sizing": (
         "SizeField", "VelocityModel", "check_triangle_count", "expected_triangles", "limit_gradation",
         "sample_scl", "size_field",
@@ -74,6 +75,7 @@ __all__ = [
     "triangles_to_quads",
     "write_specfem2d",
     "SizeField",
+    "TimeStep",
     "VelocityModel",
     "check_triangle_count",
     "curve_distances",
@@ -108,6 +110,7 @@ __all__ = [
     "size_energy",
     "size_field",
     "size_shape_energy",
+    "stable_time_step",
     "write_curves",
     "write_mesh",
 ]

@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 from ._curves import Curve
 from ._errors import MeshoptError
 from ._mesh import Mesh
+from ._operator import stable_time_step
 from ._sizing import SizeField, VelocityModel, size_field
 
 __all__ = [
@@ -293,7 +294,11 @@ def quality_report(
     * ``di_over_scl`` (scl at the centroids): ``min``, ``p5``, ``p50``, ``p95``;
     * ``f1``, ``f2`` (eqs. 5-5, 5-8), ``f3`` (eq. 5-15, m^4);
     * ``curves``: per curve name (``curve<i>`` when unnamed) the dict of `curve_distances`;
-    * ``time_step``: ``dt`` (s), ``C``, ``min_di_over_vp`` (s), ``dt_element`` (s).
+    * ``time_step``: ``dt`` (s), ``C``, ``min_di_over_vp`` (s), ``dt_element`` (s), and
+      from the assembled operator (`stable_time_step`): ``dt_assembled`` (s),
+      ``assembled_over_element`` (dt_assembled / dt_element, >= 1), the vertex where the
+      limiting mode sits: ``mode_vertex``, ``mode_x``, ``mode_z`` (m), ``mode_triangles``
+      (triangles at it), ``mode_vp`` (m/s), and ``assembled_converged``.
 
     The time step is an *estimate* for an explicit P1 (linear triangle) acoustic/elastic
     solver with a lumped (diagonal) mass matrix and central differences (leapfrog) in
@@ -309,7 +314,9 @@ def quality_report(
     from the exact element eigenvalues is less pessimistic (for equilateral triangles it
     equals sqrt(2) di / vp). Both are sufficient, not sharp; a consistent mass matrix,
     higher-order elements or another time scheme need a smaller dt, and vp should be the
-    fastest wave speed the solver sees.
+    fastest wave speed the solver sees. ``dt_assembled`` is the sharp value for that
+    solver: 2 / sqrt(lambda_max) of the assembled P1 operator (Lanczos, about a second at
+    1e5 vertices); ``mode_*`` say which part of the mesh limits it.
     """
     size = _target_size(model, size, scaleref)
     tq = triangle_quality(mesh)
@@ -371,7 +378,7 @@ def _curve_fits(mesh: Mesh, curves: Sequence[Curve], size: SizeField, spacing: f
     return fits
 
 
-def _time_step(mesh: Mesh, tq: dict[str, np.ndarray], model: VelocityModel) -> dict[str, float]:
+def _time_step(mesh: Mesh, tq: dict[str, np.ndarray], model: VelocityModel) -> dict:
     """The report's ``time_step`` entry (the bounds are derived in `quality_report`)."""
     vp = model.sample(tq["centroids"])  # (m,)
     min_di_vp = float(np.min(tq["di"] / vp))
@@ -383,9 +390,19 @@ def _time_step(mesh: Mesh, tq: dict[str, np.ndarray], model: VelocityModel) -> d
     sxz = np.sum(e[:, :, 0] * e[:, :, 1], axis=1)
     mu = 0.5 * (sxx + szz) + np.sqrt(0.25 * (sxx - szz) ** 2 + sxz**2)
     lam = 3.0 * vp**2 * mu / (4.0 * tq["area"] ** 2)
+    dt_element = float(2.0 / np.sqrt(np.max(lam)))
+    sharp = stable_time_step(mesh, model)
     return {
         "dt": TIME_STEP_CONSTANT * min_di_vp,
         "C": TIME_STEP_CONSTANT,
         "min_di_over_vp": min_di_vp,
-        "dt_element": float(2.0 / np.sqrt(np.max(lam))),
+        "dt_element": dt_element,
+        "dt_assembled": sharp.dt,
+        "assembled_over_element": sharp.dt / dt_element,
+        "mode_vertex": sharp.vertex,
+        "mode_x": sharp.point[0],
+        "mode_z": sharp.point[1],
+        "mode_triangles": sharp.vertex_triangles,
+        "mode_vp": sharp.vp,
+        "assembled_converged": sharp.converged,
     }

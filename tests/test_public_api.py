@@ -94,3 +94,10 @@ def test_curves_from_velocity_is_public():
     for name in ("curves_from_velocity", "jump_levels"):
         assert name in meshopt_jax.__all__
         assert getattr(meshopt_jax, name).__module__ == "meshopt_jax._contours"
+
+
+def test_the_assembled_time_step_is_public():
+    # issue 21: the sharp time step of the assembled P1 operator, beside quality_report
+    assert {"TimeStep", "stable_time_step"} <= set(meshopt_jax.__all__)
+    assert meshopt_jax.stable_time_step.__module__ == "meshopt_jax._operator"
+    assert meshopt_jax.TimeStep.__dataclass_params__.frozen

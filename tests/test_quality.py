@@ -121,6 +121,13 @@ def test_report_is_json_and_prints_a_table():
     lines = text.splitlines()
     assert any(line.startswith("q.min") for line in lines)
     assert any("curve[flat].frac_within_0.05" in line for line in lines)
+    # the assembled operator's step and the vertex of its mode, beside the element bounds
+    ts = rep["time_step"]
+    row = next(line for line in lines if line.startswith("time_step.dt_assembled "))
+    assert float(row.split()[-1]) == pytest.approx(ts["dt_assembled"], rel=1e-5)
+    assert ts["dt_assembled"] >= ts["dt_element"] and back["time_step"]["mode_triangles"] == ts["mode_triangles"]
+    assert (ts["mode_x"], ts["mode_z"]) == tuple(mesh.points[ts["mode_vertex"]])
+    assert any(line.startswith("time_step.mode_vp ") for line in lines)
     assert len({len(line) for line in lines}) == 1  # aligned columns
 
 
