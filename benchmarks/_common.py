@@ -139,3 +139,17 @@ def fmt(x, spec: str = ".3g") -> str:
     if isinstance(x, float) and not np.isfinite(x):
         return str(x)
     return format(x, spec)
+
+
+def time_step_fields(rep: dict, n_points: int) -> dict:
+    """The assembled-operator time step of a quality report, for the tables (issue 21).
+
+    ``dt_assembled`` (s) is 2 / sqrt(lambda_max) of the P1 operator (`stable_time_step`),
+    ``nodes_per_dt`` the vertex count over it: an explicit solver's cost per simulated
+    second is proportional to it (work per step ~ vertices, steps ~ 1 / dt).
+    """
+    ts = rep["time_step"]
+    return {
+        "points": int(n_points), "dt_assembled": ts["dt_assembled"], "dt_element": ts["dt_element"],
+        "nodes_per_dt": n_points / ts["dt_assembled"], "mode_triangles": ts["mode_triangles"],
+    }

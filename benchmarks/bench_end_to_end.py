@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from benchmarks._common import machine, maxrss_mb, run_worker, write_section
+from benchmarks._common import machine, maxrss_mb, run_worker, time_step_fields, write_section
 
 MODULE = "benchmarks.bench_end_to_end"
 
@@ -43,6 +43,7 @@ def _quality(mesh, ex, field) -> dict:
 
     rep = quality_report(mesh, ex.model, ex.curves, size=field)
     return {
+        **time_step_fields(rep, mesh.n_points),
         "triangles": int(mesh.n_triangles), "qmin": rep["q"]["min"], "qmean": rep["q"]["mean"], "f1": rep["f1"],
         "f2": rep["f2"], "di_min": rep["di_over_scl"]["min"],
         "curve_max": max(c["max"] for n, c in rep["curves"].items() if n != ex.domain.name),
@@ -165,8 +166,9 @@ def run(sizes) -> tuple[str, list[dict]]:
     version = gmsh_available()
     rows = [
         "| target | scaleref (m) | tool | triangles | wall (s) | ours / Gmsh time | peak RSS (MB) | RSS after imports (MB) "
-        "| q min | q mean | f1 | smallest di/scl | max interface distance (scl) | status |",
-        "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "| q min | q mean | f1 | smallest di/scl | max interface distance (scl) | dt assembled (ms) "
+        "| dt (assembled) / Gmsh's | nodes / dt (1/s) | status |",
+        "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     records = []
     for target in sizes:
@@ -182,10 +184,12 @@ def run(sizes) -> tuple[str, list[dict]]:
                 rows.append(f"| {target:.0e} | {s:.3f} | {'meshopt_jax' if other is not None else 'Gmsh'} | failed: {r['error'][-300:]!r} |")
                 continue
             ratio = f"{r['wall'] / other['wall']:.2f}" if other is not None and "wall" in other else ""
+            dt_ratio = f"{r['dt_assembled'] / other['dt_assembled']:.2f}" if other is not None and "dt_assembled" in other else ""
             rows.append(
                 f"| {target:.0e} | {s:.3f} | {r['tool']} | {r['triangles']} | {r['wall']:.1f} | {ratio} | {r['maxrss_mb']:.0f} "
                 f"| {r['rss_before_mb']:.0f} | {r['qmin']:.3f} | {r['qmean']:.4f} | {r['f1']:.4f} | {r['di_min']:.3f} "
-                f"| {r['curve_max']:.3f} | {r.get('status', 'ok')} |"
+                f"| {r['curve_max']:.3f} | {1e3 * r['dt_assembled']:.4g} | {dt_ratio} | {r['nodes_per_dt']:.3g} "
+                f"| {r.get('status', 'ok')} |"
             )
         print("\n".join(rows[-2:]), flush=True)
     note = (
@@ -202,7 +206,10 @@ def run(sizes) -> tuple[str, list[dict]]:
         "boundary and curvature off), `generate(2)`; wall time from `initialize` to the extracted mesh. "
         + note + " Both meshes scored by `quality_report` with the same size field: q = 2 di/do, f1 = "
         "sqrt(mean (di/scl - 1)^2), smallest di/scl, and the largest distance of the interfaces to the mesh edges "
-        "(in units of the local scl). Peak RSS: `VmHWM` of the worker process (getrusage's ru_maxrss is inherited across fork + exec on Linux, so it would show the parent's peak), which includes "
+        "(in units of the local scl). dt assembled: `quality_report(...)[\"time_step\"][\"dt_assembled\"]`, the "
+        "stable leapfrog step 2 / sqrt(lambda_max) of the assembled P1 acoustic operator (vp^2 stiffness, lumped "
+        "mass; `stable_time_step`); nodes / dt is an explicit solver's cost per simulated second up to a constant "
+        "(work per step ~ vertices, steps ~ 1 / dt): lower is cheaper. Peak RSS: `VmHWM` of the worker process (getrusage's ru_maxrss is inherited across fork + exec on Linux, so it would show the parent's peak), which includes "
         "the imports (the column after it).\n\n" + "\n".join(rows)
         + "\n\nTargets: end to end faster than Gmsh with embedded curves at 1e5 and 1e6 triangles, at better "
         "quality; peak memory linear in the mesh size."

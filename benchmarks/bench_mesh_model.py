@@ -12,7 +12,7 @@ import argparse
 import json
 import time
 
-from benchmarks._common import machine, maxrss_mb, run_worker, write_section
+from benchmarks._common import machine, maxrss_mb, run_worker, time_step_fields, write_section
 
 MODULE = "benchmarks.bench_mesh_model"
 
@@ -52,7 +52,7 @@ def worker(model: str, gradient: str, repeats: int, scaleref: float | None) -> d
         "f1": rep["f1"], "f2": rep["f2"], "f3": rep["f3"], "f3_stage2": f3_stage2, "last": f_last,
         "qmin": rep["q"]["min"], "qmean": rep["q"]["mean"], "di_min": rep["di_over_scl"]["min"],
         "curve_max": max((c["max"] for c in rep["curves"].values()), default=float("nan")),
-        "fit_before_snap": res.fit_before_snap, "maxrss_mb": maxrss_mb(),
+        "fit_before_snap": res.fit_before_snap, "maxrss_mb": maxrss_mb(), **time_step_fields(rep, res.mesh.n_points),
     }
 
 
@@ -88,8 +88,8 @@ def compile_section(r: dict) -> str:
 def gradient_section(results: list[dict]) -> str:
     rows = [
         "| model | gradient | triangles | steps | evaluations | wall (s) | f1 | f2 | f3 (end of stage 2) | q min | q mean "
-        "| max curve distance before snap (scl) | max curve distance (scl) | status |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "| max curve distance before snap (scl) | max curve distance (scl) | dt assembled (ms) | nodes / dt (1/s) | status |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in results:
         if "error" in r:
@@ -98,7 +98,8 @@ def gradient_section(results: list[dict]) -> str:
         rows.append(
             f"| {r['model']} | {r['gradient']} | {r['triangles']} | {r['steps']} | {r['evaluations']} | {r['runs'][0]['wall']:.1f} "
             f"| {r['f1']:.4f} | {r['f2']:.4f} | {r['f3_stage2']:.3g} | {r['qmin']:.3f} | {r['qmean']:.4f} "
-            f"| {r['fit_before_snap']:.3f} | {r['curve_max']:.3f} | {r['runs'][0]['status']} |"
+            f"| {r['fit_before_snap']:.3f} | {r['curve_max']:.3f} | {1e3 * r['dt_assembled']:.4g} | {r['nodes_per_dt']:.3g} "
+            f"| {r['runs'][0]['status']} |"
         )
     return (
         f"`python -m benchmarks.bench_mesh_model`; {machine()}.\n\n"
@@ -107,7 +108,9 @@ def gradient_section(results: list[dict]) -> str:
         "summed over all inner solves. f1, f2 of the final (snapped, trimmed) mesh against the size field; f3 "
         "(solver units) at the end of the last stage-2 solve; curve distances from `quality_report(...)[\"curves\"]` "
         "(largest over the curves, in units of the local scl), before snapping (`fit_before_snap`, the thesis's "
-        "non-conforming result) and after.\n\n" + "\n".join(rows)
+        "non-conforming result) and after; dt assembled: the stable leapfrog step of the assembled P1 "
+        "operator (`quality_report(...)[\"time_step\"][\"dt_assembled\"]`), nodes / dt an explicit solver's cost "
+        "per simulated second up to a constant.\n\n" + "\n".join(rows)
     )
 
 
