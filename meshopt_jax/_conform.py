@@ -43,6 +43,13 @@ def curve_chains(mesh: Mesh, curves: Sequence[Curve]) -> dict[str, np.ndarray]:
         best = np.argmin(d, axis=1)
         tol = 1e-12 * float(np.ptp(pts, axis=0).max())
         hit = d[np.arange(len(best)), best] <= tol
+        # An open curve's end (a free end, a fault tip) inside a triangle stands for that
+        # triangle's nearest corner: the chain reaches its key point instead of stopping at
+        # the last edge crossing, up to an element short (issue 20), and that corner shares
+        # an edge of the triangle with the crossing's vertex before it.
+        first, last = cr.point_offset[:-1], cr.point_offset[1:] - 1
+        ends = np.concatenate([first[~cr.closed], last[~cr.closed]])
+        hit |= np.isin(cr.i[is_point], ends) & np.isfinite(d[np.arange(len(best)), best])
         point_vertex[is_point[hit]] = cand[hit, best[hit]]
     for k, curve in enumerate(curves):
         usable = (cr.kind == NODE_CROSSING) | (cr.kind == NODE_VERTEX) | (point_vertex >= 0)

@@ -336,12 +336,32 @@ class CurveOptions:
             boundary off its curve by 0.10, 0.18, 0.24 scl (0.45 scl short: 0.07, as
             elsewhere), so every end closer than about 0.45 scl must be joined; a fault tip
             meant to end inside the domain is usually farther than half an element.
+        tolerance: the mesh edges must follow every curve within this fraction of scl
+            (``quality_report``'s curve distance); the result's status names the curves
+            farther off ("curves off: ..."), so a mesh that misses a curve is never called
+            "ok". 0.1: the issue's bound; the built-in smooth models reach 0.03-0.06.
+        across: where two curves face each other closer than this many elements (a
+            pinch-out, an interface near the boundary), the size field is lowered so that
+            ``across`` layers of triangles fit between them (``_gaps.limit_gaps``); 0 turns
+            it off. 2: one layer leaves each curve 0.2 scl from the edges on a wedge closing
+            to 30 m under 100 m elements (see the closing note of issue 20).
+        gap_grade: how fast that lowered size grows back away from the gap (metres per metre).
+        gap_floor: the lowered size never goes below this fraction of the velocity-driven
+            size (the tip of a pinch-out would otherwise ask for vanishing triangles).
     """
 
     join_tolerance: float = 0.5
+    tolerance: float = 0.1
+    across: float = 1.0
+    gap_grade: float = 0.25
+    gap_floor: float = 0.25
 
     def __post_init__(self):
-        _set(self, join_tolerance=_number(self.join_tolerance, "join_tolerance", high=10.0))
+        _set(self, join_tolerance=_number(self.join_tolerance, "join_tolerance", high=10.0),
+             tolerance=_number(self.tolerance, "tolerance", strict=True, high=10.0),
+             across=_number(self.across, "across", high=10.0),
+             gap_grade=_number(self.gap_grade, "gap_grade", low=1e-3, high=10.0),
+             gap_floor=_number(self.gap_floor, "gap_floor", low=1e-3, high=1.0))
 
 
 _GROUPS = {"energy": EnergyOptions, "solve": SolveOptions, "stage2": Stage2Options, "polish": PolishOptions,

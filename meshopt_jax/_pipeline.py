@@ -15,6 +15,7 @@ import numpy as np
 from . import _stages as stages
 from ._curves import Curve
 from ._errors import MeshoptError
+from ._gaps import limit_gaps
 from ._joins import Join, join_curves
 from ._mesh import Mesh
 from ._options import Options
@@ -40,6 +41,12 @@ def _joined(curves: list[Curve], size: SizeField, options: Options, progress) ->
     if joins:
         stage_reporter(progress)("joins", {"joins": len(joins), "text": "; ".join(map(str, joins))})
     return curves, joins
+
+
+def _gapped(size: SizeField, curves: list[Curve], options: Options) -> SizeField:
+    """The size field lowered across narrow gaps between the (joined) curves (issue 20 item 3)."""
+    c = options.curves
+    return limit_gaps(size, curves, across=c.across, grade=c.gap_grade, floor=c.gap_floor)
 
 
 def optimize(
@@ -74,13 +81,16 @@ def optimize(
     return _optimize(mesh, domain, curves, joins, size, fixed, options, progress)
 
 
-def _optimize(mesh, domain, curves, joins, size, fixed, options, progress) -> MeshResult:
-    """``optimize`` on curves already checked and joined."""
+def _optimize(mesh, domain, curves, joins, size, fixed, options, progress, target=None) -> MeshResult:
+    """``optimize`` on curves already checked and joined; ``target``: ``size`` lowered across
+    the gaps between them (computed here when not given)."""
+    if target is None:
+        target = _gapped(size, curves, options)
     if fixed is None:
         fixed = mesh.fixed if mesh.fixed is not None else mesh.boundary_vertices()
     if np.shape(fixed) != (mesh.n_points,):
         raise MeshoptError(f"fixed must be a ({mesh.n_points},) bool mask of the mesh's vertices, got shape {np.shape(fixed)}")
-    problem = Problem.build(mesh, curves, domain, size, options, progress)
+    problem = Problem.build(mesh, curves, domain, target, options, progress, velocity_size=size)
     state = MeshState(mesh.points, np.asarray(mesh.triangles), np.asarray(fixed, bool),
                       slide_bucket=problem.initial_slide_bucket())
     records: list[SolveRecord] = []
@@ -116,10 +126,11 @@ def mesh_model(
     size = resolve_size(model, scaleref, size)
     _check_enough(size, domain)
     curves, joins = _joined(curves, size, options, progress)
+    target = _gapped(size, curves, options)
     t0 = time.perf_counter()
-    mesh = initial_mesh(model, curves, size=size, options=options.initial, progress=progress)
+    mesh = initial_mesh(model, curves, size=target, options=options.initial, progress=progress)
     stage_reporter(progress)("initial", {"triangles": mesh.n_triangles, "time_s": time.perf_counter() - t0})
-    return _optimize(mesh, domain, curves, joins, size, None, options, progress)
+    return _optimize(mesh, domain, curves, joins, size, None, options, progress, target)
 
 
 def _check_enough(size: SizeField, domain: Curve) -> None:

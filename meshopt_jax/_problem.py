@@ -96,7 +96,10 @@ class Problem:
     Attributes:
         options: all options; ``solver``: the resolved key of the compiled solve;
             ``modes``: the energy's static choices.
-        size: the size field (scl, eq. 5-1); ``grid``, ``origin``, ``spacing``: its jax arrays.
+        size: the size field (scl, eq. 5-1, lowered across narrow gaps, `_gaps`); ``grid``,
+            ``origin``, ``spacing``: its jax arrays. ``velocity_size``: the field before the
+            gap limit, which the status's curve distances are measured against (as
+            ``quality_report`` measures them).
         curves: all curves; ``domain``: the first closed one; ``scaled_curves``: in solver units.
         scale: metres per solver unit (a power of two, so conversions are exact).
         vscale: ``(n,)`` each vertex's target size over the median, the diagonal
@@ -117,6 +120,7 @@ class Problem:
     solver: SolverOptions
     modes: EnergyModes
     size: sizing.SizeField
+    velocity_size: sizing.SizeField
     grid: Float[Array, "nz nx"]
     origin: Float[Array, " 2"]
     spacing: Float[Array, " 2"]
@@ -132,8 +136,9 @@ class Problem:
     report: Callable[[str, dict], None]
 
     @classmethod
-    def build(cls, mesh: Mesh, curves: Sequence[Curve], domain: Curve, size, options: Options, progress) -> Problem:
-        """The frame for optimising ``mesh`` (host)."""
+    def build(cls, mesh: Mesh, curves: Sequence[Curve], domain: Curve, size, options: Options, progress,
+              velocity_size=None) -> Problem:
+        """The frame for optimising ``mesh`` (host); ``velocity_size`` defaults to ``size``."""
         scale = solver_scale(size, mesh.points)  # the one scale; the methods below convert
         grid, origin, spacing = size.jax_arrays()
         snap = options.polish.snap
@@ -151,7 +156,7 @@ class Problem:
             options=options,
             solver=solver,
             modes=EnergyModes.from_options(options.energy, with_fit),
-            size=size, grid=grid, origin=origin, spacing=spacing,
+            size=size, velocity_size=size if velocity_size is None else velocity_size, grid=grid, origin=origin, spacing=spacing,
             curves=tuple(curves), domain=domain, scaled_curves=scaled,
             scale=scale,
             vscale=frozen_array(size.sample(np.asarray(mesh.points)) / scale),

@@ -170,6 +170,8 @@ def finish(problem: Problem, state: MeshState, records: Records) -> MeshResult:
     layer = regions.renumber_layers(layer_full[kept_tri[:n_domain]], domain_mesh)
     layer = np.concatenate([layer, np.full(cut.n_triangles - n_domain, int(layer.max()) + 1, np.int32)])
     status = _status(records, cut)
+    if status == "ok":
+        status = _conformity(cut, problem)
     problem.report("done", {"triangles": cut.n_triangles, "points": cut.n_points, "status": status})
     return MeshResult(
         mesh=cut,
@@ -201,6 +203,20 @@ def _status(records: Records, mesh) -> str:
         if r.stage in ("stage1", "stage2") and not r.result.usable:
             status = "stage1: " + r.result.value if r.stage == "stage1" else f"stage2 round {r.round}: {r.result.value}"
     return status
+
+
+def _conformity(mesh, problem: Problem) -> str:
+    """"ok", or "curves off: ..." naming each curve farther than ``CurveOptions.tolerance``
+    scl from the mesh edges (the distance ``quality_report`` gives)."""
+    tol = problem.options.curves.tolerance
+    off = []
+    for i, c in enumerate(problem.curves):
+        d = quality.curve_distances(mesh, c, problem.velocity_size)["max"]
+        if d > tol:  # NaN (a curve wholly off the trimmed mesh) is not counted here
+            off.append(f"{c.name or f'curve{i}'} {d:.2f}")
+    if not off:
+        return "ok"
+    return f"curves off: {', '.join(off)} scl from the edges (tolerance {tol:g} scl)"
 
 
 def _cumulative(records: Records) -> list[SolveRecord]:

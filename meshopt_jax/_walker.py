@@ -265,6 +265,9 @@ class Walker:
                 self.state[c], self.lam0[c] = _OUT, 0.0
         else:  # along the edge (or rounding put one end on the line): leave via a vertex
             cand = [x for x, s in ((u, su), (w, sw)) if s == 0]
+            if not cand:  # located on the edge but both ends strictly on one side: A is at a corner
+                pu, pw = topo.points[u] - self.A[c], topo.points[w] - self.A[c]
+                cand = [u if pu @ pu <= pw @ pw else w]
             ahead = [x for x in cand if (topo.points[x] - self.A[c]) @ self.d[c] > 0]
             if ahead:
                 self.emit(c, NODE_POINT, -1, -1, 0.0, ON_EDGE)

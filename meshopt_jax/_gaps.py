@@ -1,0 +1,134 @@
+"""Pinch-outs and close curves (issue 20 item 3): a size limit across narrow gaps. Host NumPy.
+
+Where two curves (two interfaces, or an interface and the domain boundary) run closer
+than about two elements, no mesh of the velocity-driven size can have its edges on both:
+the triangles between them span the gap and the curves are missed by a good part of an
+element (the property test of issue 22 found 0.3-0.6 scl). The limit here lowers the
+target inscribed diameter to ``gap / (1.5 * across)``, so that ``across`` layers of
+near-equilateral triangles (height 1.5 d for inscribed diameter d) fit, and grades it back
+to the velocity-driven size away from the gap (`limit_gradation`).
+
+A gap is measured from each sample point p of a curve to the nearest point q of any other
+curve, and counts only where the two curves face each other: the direction p -> q is
+within ``_FACING`` of p's normal. Curves that meet at a junction at a wide angle (a horizon
+ending on the side, at any angle above 30 degrees) are thus not refined at the junction,
+while a wedge narrower than 30 degrees (a pinch-out) is, down to ``floor`` of the size.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from jaxtyping import Float
+from scipy.spatial import cKDTree
+
+from ._curves import Curve
+from ._errors import MeshoptError
+from ._sizing import SizeField, limit_gradation
+
+# p -> q within 60 degrees of p's normal: |cos(angle to the tangent)| < 0.5. A junction at
+# 30 degrees or wider is a corner the optimiser shapes well (q >= 0.6 at its apex); a
+# narrower wedge is a pinch-out.
+_FACING = 0.5
+# nearest segment midpoints tried per sample (see _nearest_on): against a straight curve at
+# gap g the rivals of the nearest segment have midpoints within sqrt(g s) along it, about
+# 7 of them at the widest gap that is limited (3 scl = 12 samples); 16 leaves a margin
+_NEAREST = 16
+
+
+def _pieces(curves: Sequence[Curve], spacing: float):
+    """Each curve resampled at ``spacing`` (corners kept): its segments' end points (host)."""
+    loops = [c.resample(spacing).loop_points() for c in curves]  # (l_i, 2) each
+    return [(lp[:-1], lp[1:]) for lp in loops]
+
+
+def _nearest_on(p: Float[np.ndarray, "k 2"], a, b) -> tuple[Float[np.ndarray, "k 2"], Float[np.ndarray, " k"]]:
+    """Nearest points to ``p`` on the segments (a, b), none longer than the sampling (host).
+
+    A segment of length at most s has all its points within s / 2 of its midpoint, so the
+    nearest segment's midpoint is among the nearest ones (``_NEAREST``).
+    """
+    _, nbr = cKDTree(0.5 * (a + b)).query(p, k=min(len(a), _NEAREST))
+    nbr = nbr.reshape(len(p), -1)  # (k, j)
+    best = np.full(len(p), np.inf)
+    foot = np.zeros_like(p)
+    for s in nbr.T:
+        ab = b[s] - a[s]
+        u = np.clip(np.sum((p - a[s]) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0.0, 1.0)
+        q = a[s] + u[:, None] * ab
+        dist = np.linalg.norm(q - p, axis=1)
+        better = dist < best
+        best = np.where(better, dist, best)
+        foot[better] = q[better]
+    return foot, best
+
+
+def curve_gaps(
+    curves: Sequence[Curve], spacing: float
+) -> tuple[Float[np.ndarray, "k 2"], Float[np.ndarray, "k 2"], Float[np.ndarray, " k"]]:
+    """Sample points p on the curves where another curve faces them, the nearest points q
+    on it, and the gap |q - p| (metres).
+
+    For each sample p (the segment midpoints of each curve resampled every ``spacing``
+    metres) the nearest point q on any *other* curve; kept where p -> q is within 60 degrees
+    of the normal at p.
+    """
+    pieces = _pieces(curves, spacing)
+    out_p, out_q, out_g = [np.zeros((0, 2))], [np.zeros((0, 2))], [np.zeros(0)]
+    for i, (a, b) in enumerate(pieces):
+        others = [pc for j, pc in enumerate(pieces) if j != i]
+        if not others:
+            continue
+        p = 0.5 * (a + b)  # (k, 2)
+        t = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-300)
+        q, gap = _nearest_on(p, np.vstack([o[0] for o in others]), np.vstack([o[1] for o in others]))
+        facing = np.abs(np.sum((q - p) * t, axis=1)) < _FACING * np.maximum(gap, 1e-300)
+        out_p.append(p[facing])
+        out_q.append(q[facing])
+        out_g.append(gap[facing])
+    return np.vstack(out_p), np.vstack(out_q), np.concatenate(out_g)
+
+
+def limit_gaps(
+    size: SizeField, curves: Sequence[Curve], *, across: float, grade: float, floor: float
+) -> SizeField:
+    """``size`` lowered so that ``across`` elements fit across every gap between curves (host).
+
+    The limit ``gap / (1.5 across)`` is put on the grid nodes around each gap sample, graded
+    at ``grade`` (metres of size per metre) and taken where it is smaller than ``size``, but
+    never below ``floor`` times ``size`` (a pinch-out's tip would otherwise ask for nothing).
+    ``across`` 0 returns ``size`` itself; so does a set of curves without a narrow gap.
+    """
+    if across == 0:
+        return size
+    if not (np.isfinite(across) and across > 0):
+        raise MeshoptError(f"across must be a number of elements >= 0, got {across!r}")
+    h = size.values
+    # half a grid cell along the curves, so that every grid node beside a gap gets its limit
+    spacing = min(0.25 * float(np.min(size.sample(np.vstack([c.points for c in curves])))), 0.5 * min(size.spacing))
+    p, q, gap = curve_gaps(curves, spacing)
+    want = gap / (1.5 * across)  # (k,)
+    narrow = want < size.sample(p)
+    if not narrow.any():
+        return size
+    limit = _across(h.shape, size, p[narrow], q[narrow], want[narrow])
+    limit = limit_gradation(np.minimum(limit, np.max(h)), size.spacing, grade)
+    return SizeField(np.maximum(np.minimum(h, limit), floor * h), size.spacing, size.origin)
+
+
+def _across(shape, size: SizeField, p, q, want) -> Float[np.ndarray, "nz nx"]:
+    """``want`` on the grid nodes around every point of each gap segment p -> q, inf elsewhere."""
+    dx, dz = size.spacing
+    n = int(np.ceil(np.max(np.linalg.norm(q - p, axis=1)) / min(dx, dz))) + 1
+    s = np.linspace(0.0, 1.0, n + 1)[None, :, None]
+    pts = (p[:, None, :] + s * (q - p)[:, None, :]).reshape(-1, 2)  # (k (n+1), 2)
+    val = np.repeat(want, n + 1)
+    limit = np.full(shape, np.inf)
+    nz, nx = shape
+    fx = np.floor((pts[:, 0] - size.origin[0]) / dx).astype(int)
+    fz = np.floor((pts[:, 1] - size.origin[1]) / dz).astype(int)
+    for ox in (0, 1):  # the four grid nodes around each point
+        for oz in (0, 1):
+            np.minimum.at(limit, (np.clip(fz + oz, 0, nz - 1), np.clip(fx + ox, 0, nx - 1)), val)
+    return limit
