@@ -72,6 +72,8 @@ _OPTION_FLAGS = {
     "--max-rounds": ("max_rounds", "max_rounds", int),
     "--allow-large": ("allow_large", "allow_large", bool),
     "--absorbing-width": ("absorbing_width", "absorbing_width", float),
+    "--across": ("across", "across", float),
+    "--curve-tolerance": ("curve_tolerance", "tolerance", float),
 }
 
 
@@ -157,6 +159,11 @@ def _add_problem_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--water-velocity", type=float, default=None, metavar="VP",
                    help="fill vp == 0 (water markers) with this (m/s)")
     p.add_argument("--curves", metavar="FILE", help="curves JSON file (see below)")
+    p.add_argument("--interfaces-from-velocity", nargs="*", type=float, metavar="VP",
+                   help="add interfaces contoured from the velocity grid: at these levels (m/s), "
+                   "or with no level where vp jumps (see --jump)")
+    p.add_argument("--jump", type=float, metavar="R",
+                   help="relative velocity jump between grid nodes that counts as an interface (default 0.05)")
     p.add_argument("--scaleref", type=float, metavar="S",
                    help="scl = S * vp / 1500 (thesis eq. 5-1), metres; a built-in model has its own")
     p.add_argument("--frequency", type=float, metavar="F", help="peak frequency (Hz) for the wavelength rule")
@@ -181,6 +188,10 @@ def _add_option_args(run: argparse.ArgumentParser) -> None:
                      help="step limit of each inner solve (default 200, or 400 with --no-snap); more is slower, rarely better")
     run.add_argument("--max-rounds", type=int, metavar="N",
                      help=f"at most N stage-2 rounds (crossings, solve, flips) (default {d.stage2.max_rounds})")
+    run.add_argument("--across", type=float, metavar="N",
+                     help=f"elements across a gap where two curves come close, e.g. a pinch-out (default {d.curves.across:g}; 0: off)")
+    run.add_argument("--curve-tolerance", type=float, metavar="T",
+                     help=f"the status is 'curves off' where a curve is farther than T scl from the edges (default {d.curves.tolerance:g})")
     run.add_argument("--allow-large", action="store_true",
                      help=f"allow more than {d.initial.max_triangles:,.0f} expected triangles")
 

@@ -146,7 +146,29 @@ def load_problem(args) -> CliProblem:
     _check_sides(args, domain, sides)
     _check_inside(model, curves, bool(args.transpose))
     size, flag, scaleref = _size(args, model, scaleref)
+    curves = curves + _contoured(args, model, domain, scaleref)
     return CliProblem(model, curves, size, name, flag, scaleref, sides or None)
+
+
+def _contoured(args, model: VelocityModel, domain: Curve, scaleref) -> tuple[Curve, ...]:
+    """``--interfaces-from-velocity [VP ...]``: interfaces contoured from the grid (issue 20)."""
+    levels = getattr(args, "interfaces_from_velocity", None)
+    jump = getattr(args, "jump", None)
+    if levels is None:
+        if jump is not None:
+            raise MeshoptError("--jump applies to --interfaces-from-velocity")
+        return ()
+    from ._contours import curves_from_velocity
+
+    kwargs = {"jump": jump} if jump is not None else {}
+    try:
+        found = curves_from_velocity(model, levels or None, scaleref=scaleref, **kwargs)
+    except MeshoptError as err:
+        raise MeshoptError(f"--interfaces-from-velocity: {err}") from None
+    # a contour along the domain's own boundary (a sea floor that is the domain's top) would
+    # be a second copy of it: dropped when most of it is within a grid cell of the domain
+    cell = min(model.spacing)
+    return tuple(c for c in found if np.median(domain.project(c.points).distance) > cell)
 
 
 def _check_sides(args, domain: Curve, sides: dict[str, str]) -> None:

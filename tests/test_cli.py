@@ -490,3 +490,39 @@ def test_curves_file_sides_refused_before_the_run(small_files, tmp_path, capsys)
     assert cli.main(argv + ["--curves", str(tmp_path / "layer.json"), "--absorbing-width", "30"]) == 2
     assert "'sides' may not use the name 'absorbing_layer'" in capsys.readouterr().err
     assert not (tmp_path / "m.msh").exists()
+
+
+def test_interfaces_from_velocity_flag(small_files, tmp_path):
+    """--interfaces-from-velocity contours the grid's jumps into interfaces (issue 20 item 4):
+    with only the domain in the curves file, the small model's horizon is found within a
+    grid cell of the exact one, and the sea floor (the domain's own top) is not doubled."""
+    from meshopt_jax._cli_problem import load_problem
+
+    d, scaleref = small_files
+    model, curves, _ = small_problem()
+    write_curves(tmp_path / "domain.json", curves[:1])
+    base = ["run", "--velocity", str(d / "vp.npy"), "--spacing", "10", "10", "--curves", str(tmp_path / "domain.json"),
+            "--scaleref", str(scaleref)]
+    parse = cli.build_parser().parse_args
+    problem = load_problem(parse([*base, "--interfaces-from-velocity"]))
+    assert len(problem.curves) == 2
+    found = problem.curves[1]
+    exact = curves[1].resample(2.0)
+    assert np.max(found.project(exact.points[5:-5]).distance) <= 10.0
+    assert len(load_problem(parse([*base, "--interfaces-from-velocity", "2300"])).curves) == 2
+    assert len(load_problem(parse(base)).curves) == 1
+    with pytest.raises(MeshoptError, match="--interfaces-from-velocity"):
+        load_problem(parse([*base, "--interfaces-from-velocity", "9000"]))
+    with pytest.raises(MeshoptError, match="--jump applies"):
+        load_problem(parse([*base, "--jump", "0.1"]))
+    assert cli.main([*base, "--interfaces-from-velocity", "-q", "-o", str(tmp_path / "m.msh")]) == 0
+    mesh, layer, edges = read_mesh(tmp_path / "m.msh")
+    assert sorted(set(layer.tolist())) == [0, 1]
+
+
+def test_across_and_curve_tolerance_flags_reach_the_options():
+    args = cli.build_parser().parse_args(["run", "--across", "2", "--curve-tolerance", "0.05"])
+    opts = cli.options_from_args(args)
+    assert (opts.curves.across, opts.curves.tolerance) == (2.0, 0.05)
+    with pytest.raises(MeshoptError, match="^--across"):
+        cli.options_from_args(cli.build_parser().parse_args(["run", "--across", "-1"]))
