@@ -73,16 +73,16 @@ def bilinear_host(
     nz, nx = values.shape
     fx = np.clip((points[:, 0] - origin[0]) / spacing[0], 0.0, nx - 1)
     fz = np.clip((points[:, 1] - origin[1]) / spacing[1], 0.0, nz - 1)
-    ix = np.minimum(np.floor(fx).astype(np.int64), nx - 2)
-    iz = np.minimum(np.floor(fz).astype(np.int64), nz - 2)
+    # fx, fz >= 0 after the clip, so truncation is the floor; one flat index and four
+    # 1D gathers instead of four 2D fancy indexings (same values, same rounding)
+    ix = np.minimum(fx.astype(np.int64), nx - 2)
+    iz = np.minimum(fz.astype(np.int64), nz - 2)
     tx = fx - ix
     tz = fz - iz
-    return (
-        values[iz, ix] * (1 - tx) * (1 - tz)
-        + values[iz, ix + 1] * tx * (1 - tz)
-        + values[iz + 1, ix] * (1 - tx) * tz
-        + values[iz + 1, ix + 1] * tx * tz
-    )
+    sx, sz = 1 - tx, 1 - tz
+    k = iz * nx + ix  # (n,)
+    flat = values.reshape(-1)
+    return flat[k] * sx * sz + flat[k + 1] * tx * sz + flat[k + nx] * sx * tz + flat[k + nx + 1] * tx * tz
 
 
 def require_x64(where: str) -> None:
