@@ -24,7 +24,7 @@ from ._sizing import VelocityModel
 __all__ = ["TimeStep", "stable_time_step", "p1_operator"]
 
 #: below this many vertices the scaled operator is solved densely (scipy.linalg.eigh):
-#: ARPACK needs n > ncv + 1, and at 400 vertices a dense solve takes ~10 ms.
+#: ARPACK needs n > ncv + 1, and at 400 vertices the dense solve takes 5 ms.
 DENSE_MAX = 400
 
 #: Lanczos (ARPACK) vectors per restart: ARPACK's default 20, and 64 for the retry after
@@ -173,13 +173,23 @@ def stable_time_step(mesh: Mesh, model: VelocityModel, *, tol: float = TOL) -> T
     side: a solver takes a safety factor anyway (leapfrog at the limit itself is only
     marginally stable).
 
-    The boundaries are natural (Neumann, a free surface). Their condition barely moves
-    lambda_max: Dirichlet rows remove boundary vertices, a principal submatrix, so by
-    Cauchy interlacing its lambda_max lies between the Neumann lambda_{n-b} and
-    lambda_n (b boundary vertices); the top of the spectrum is a grid-scale
-    oscillation living on the smallest, fastest elements, which rarely touch the
-    boundary, and on a regular grid the two differ by O(1/N^2) (cos^2(pi / 2N)).
-    Absorbing (Stacey) boundaries add damping only, not stiffness.
+    Cost (2 shared cores, single-threaded BLAS): 0.1 s at model2's 5e4-vertex meshopt
+    mesh, 0.24 s at Gmsh's 1e5-vertex one, 4.3-5.5 s at its 1e6-vertex one (assembly
+    about a third, ~50 Lanczos steps with ARPACK's orthogonalisation the rest). A
+    multi-threaded BLAS on an oversubscribed machine can make it 4 times slower
+    (``OPENBLAS_NUM_THREADS=1`` there).
+
+    The boundaries are natural (Neumann: a free surface). Why the condition matters
+    little: fixing the boundary (Dirichlet) deletes its b vertices' rows and columns, a
+    principal submatrix, so by Cauchy interlacing its lambda_max lies between the
+    Neumann lambda_{n-b} and lambda_n: never above, and equal but for the modes that
+    live on the boundary. The top mode is a grid-scale oscillation on the smallest,
+    fastest elements; where those are inside (model2's 1e5-triangle meshes, ours and
+    Gmsh's) both conditions give the same dt to 1e-15. Where the mode sits on a
+    boundary vertex with one or two triangles (little lumped mass: the 1e4 meshes, a
+    structured grid's corner) Dirichlet allows a larger dt, by 3.5 % (ours) and 15 %
+    (Gmsh's) measured, so Neumann is the safe side. Absorbing (Stacey) boundaries add
+    damping only, not stiffness.
 
     Unlike the element bounds of `quality_report` (``dt_element`` <= this dt always,
     by the element-by-element argument lambda_max <= max_e lambda_e) this is the step a

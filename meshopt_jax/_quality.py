@@ -315,8 +315,9 @@ def quality_report(
     equals sqrt(2) di / vp). Both are sufficient, not sharp; a consistent mass matrix,
     higher-order elements or another time scheme need a smaller dt, and vp should be the
     fastest wave speed the solver sees. ``dt_assembled`` is the sharp value for that
-    solver: 2 / sqrt(lambda_max) of the assembled P1 operator (Lanczos, about a second at
-    1e5 vertices); ``mode_*`` say which part of the mesh limits it.
+    solver: 2 / sqrt(lambda_max) of the assembled P1 operator (Lanczos; 0.1 s of a 1 s
+    report at 1e5 triangles of model2, 0.24 s at Gmsh's 1e5 vertices, 4-6 s at 1e6);
+    ``mode_*`` say which part of the mesh limits it.
     """
     size = _target_size(model, size, scaleref)
     tq = triangle_quality(mesh)

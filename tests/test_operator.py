@@ -204,3 +204,33 @@ def test_bad_input():
         stable_time_step(hexagon(), constant_model(), tol=0.0)
     with pytest.raises(MeshoptError, match="no triangles"):
         stable_time_step(Mesh(np.zeros((3, 2)), np.zeros((0, 3), int)), constant_model())
+
+
+def test_lanczos_retries_then_reports_no_convergence(monkeypatch):
+    # ARPACK failing: a retry with more vectors; failing again, the best Ritz pair it
+    # handed back, flagged converged=False (a lower bound of lambda_max, so dt above the true one).
+    from scipy.sparse.linalg import ArpackNoConvergence
+
+    from meshopt_jax import _operator
+
+    mesh = equilateral_patch(20)  # 441 vertices: the Lanczos path
+    exact = 6.0 * VP**2 / 10.0**2
+    real, calls = _operator.eigsh, []
+
+    def flaky(a, **kw):
+        calls.append(kw["ncv"])
+        w, v = real(a, **kw)
+        if len(calls) < fail_until:
+            raise ArpackNoConvergence("no convergence", 0.9 * w, v)
+        return w, v
+
+    monkeypatch.setattr(_operator, "eigsh", flaky)
+    fail_until = 2
+    ts = stable_time_step(mesh, constant_model(VP))
+    assert ts.converged and calls == [_operator.NCV, _operator.RETRY_NCV]
+    assert ts.lambda_max == pytest.approx(exact, rel=1e-4)
+    calls.clear()
+    fail_until = 99
+    ts = stable_time_step(mesh, constant_model(VP))
+    assert not ts.converged and len(calls) == 2
+    assert ts.lambda_max == pytest.approx(0.9 * exact, rel=1e-4)
