@@ -161,9 +161,10 @@ def test_never_below_the_element_bound_and_within_a_factor(random_mesh, seed):
     # lambda_max <= max_e lambda_e (u^T K u = sum_e u_e^T K_e u_e <= max_e lambda_e u^T M u),
     # so dt >= dt_element always, slivers or not. On meshes without slivers dt is above
     # dt_element by at most 2.5 (measured 1.15 to 2.33 over seeds 0-5 and jitter 0.05-0.3,
-    # q min >= 0.32; on model2 1.15-1.17 for ours, 1.23-1.68 for Gmsh's). The conftest meshes have hull
-    # slivers (q min ~ 0) that the element bound takes for the limit: there dt_assembled is
-    # 4.6 to 460 times dt_element, as the sliver's vertices carry their neighbours' mass.
+    # q min >= 0.32; on model2 1.15-1.17 for ours, 1.23-1.68 for Gmsh's). The conftest
+    # meshes have hull slivers (q min ~ 0) that the element bound takes for the limit:
+    # there dt_assembled is 4.6 to 460 times dt_element, as the sliver's vertices carry
+    # their neighbours' mass.
     jitter = (0.05, 0.1, 0.2, 0.3)[seed % 4]
     model = random_model(seed)
     for mesh, factor in ((clean_delaunay(500, seed, jitter), 2.5), (random_mesh(500, seed=seed, jitter=jitter), math.inf)):
