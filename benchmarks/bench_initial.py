@@ -59,20 +59,20 @@ def run(targets):
     for target in targets:
         s = scaleref_for(ex, target)
         field, expected = box_of(ex, s)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         # on_curves=False: the figures in the README were measured on the thesis's start
         mesh = initial_mesh(ex.model, ex.curves, scaleref=s, options=InitialMeshOptions(on_curves=False, allow_large=True))
-        dt = time.perf_counter() - t0
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0
         q, r = quality(mesh, field)
         row = dict(
             target=target, scaleref=s, points=len(mesh.points), triangles=len(mesh.triangles),
-            expected=expected, seconds=dt, qmin=q.min(), qmean=q.mean(), med=np.median(r),
+            expected=expected, seconds=dt, cpu=cpu, qmin=q.min(), qmean=q.mean(), med=np.median(r),
             frac=np.mean((r >= 0.75) & (r <= 1.25)), f1=np.sqrt(np.mean((r - 1) ** 2)),
         )
         rows.append(row)
         print(
             f"{target:9.0e}  scaleref {s:7.3f}  {row['triangles']:8d} tri ({row['triangles'] / expected:.3f} of expected)"
-            f"  {dt:7.2f} s  q min {row['qmin']:.3f} mean {row['qmean']:.4f}  median di/scl {row['med']:.4f}"
+            f"  {dt:7.2f} s ({cpu:.2f} s CPU)  q min {row['qmin']:.3f} mean {row['qmean']:.4f}  median di/scl {row['med']:.4f}"
             f"  in [0.75,1.25] {row['frac']:.4f}  f1 {row['f1']:.4f}",
             flush=True,
         )
@@ -86,16 +86,17 @@ def table(rows) -> str:
         "Built-in model 1, scaleref set for each target, default padding (2 max scl); wall time of "
         "`initial_mesh` end to end (host NumPy/SciPy only, nothing to compile: size field, count check, "
         "points, DistMesh steps, Delaunay, Mesh validation, Hilbert reordering); q = 2 di/do; di/scl "
-        "with scl at the centroid; f1 = sqrt(mean (di/scl - 1)^2).",
+        "with scl at the centroid; f1 = sqrt(mean (di/scl - 1)^2); CPU: the process's CPU time, all "
+        "threads (the KD-tree queries use both cores), steadier than the wall time on a shared machine.",
         "",
-        "| target | scaleref (m) | vertices | triangles | / expected | time (s) | q min | q mean "
+        "| target | scaleref (m) | vertices | triangles | / expected | time (s) | CPU (s) | q min | q mean "
         "| median di/scl | di/scl in [0.75, 1.25] | f1 |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['target']:.0e} | {r['scaleref']:.3f} | {r['points']} | {r['triangles']} "
-            f"| {r['triangles'] / r['expected']:.3f} | {r['seconds']:.2f} | {r['qmin']:.3f} | {r['qmean']:.4f} "
+            f"| {r['triangles'] / r['expected']:.3f} | {r['seconds']:.2f} | {r['cpu']:.2f} | {r['qmin']:.3f} | {r['qmean']:.4f} "
             f"| {r['med']:.4f} | {r['frac']:.4f} | {r['f1']:.4f} |"
         )
     lines += ["", "Target: 1e6 triangles in under 60 s on the 2-core machine (Gmsh: about 45 s there)."]

@@ -14,6 +14,12 @@ mesh with NumPy and SciPy only:
    fraction of its spacing since the last one;
 3. a final Delaunay, degenerate triangles removed, every triangle counter-clockwise.
 
+Only the first Delaunay is Qhull's; each later one is a flip repair of the last and the
+crowded vertices are cut out of it (`_delaunay`: the same triangles). Measured on model2
+at 1.4e6 triangles (the end-to-end benchmark's 1e6 in the domain) on the shared 2-core
+machine: 35.5 s of CPU instead of 61.8 s (three Qhull calls, float64 bars, 11 KD-tree
+queries before), same counts, q mean 0.968 instead of 0.960.
+
 Here ``h = sqrt(3) * scl`` is the edge length of an equilateral triangle whose inscribed
 diameter is ``scl``.
 
@@ -32,11 +38,12 @@ from collections.abc import Callable
 
 import numpy as np
 from jaxtyping import Bool, Float, Int
-from scipy.spatial import Delaunay, cKDTree
+from scipy.spatial import cKDTree
 
 from ._curves import Curve, as_curves, domain_curve
+from ._delaunay import remove_vertices, repair, triangulate, unique_edges
 from ._errors import MeshoptError
-from ._mesh import Mesh, signed_areas_host
+from ._mesh import Mesh
 from ._options import InitialMeshOptions
 from ._progress import ProgressFn, reporter
 from ._seeding import SQRT3, seed_points
@@ -64,49 +71,78 @@ def _morton_order(p: np.ndarray, box, bits: int = 20) -> np.ndarray:
     return np.argsort(spread(s[:, 0]) | (spread(s[:, 1]) << np.uint64(1)), kind="stable")
 
 
-def _distmesh_step(p, hp, src, dst, box, tol, fscale: float = 1.2, deltat: float = 0.2, pinned=None):
-    """Host: one DistMesh step on directed bars src -> dst (force applied to src).
+def _force(L, hb, fscale: float, deltat: float):
+    """DistMesh's bar factor deltat * max(L0 - L, 0) / L with L0 = hb * fscale *
+    sqrt(sum L^2 / sum hb^2) (Persson & Strang 2004), any shape of bars; the sums in float64."""
+    scale = fscale * np.sqrt(np.square(L).sum(dtype=np.float64) / np.square(hb).sum(dtype=np.float64))
+    return deltat * np.maximum(hb * L.dtype.type(scale) - L, 0.0) / L
 
-    Repulsive bar forces max(L0 - L, 0) with L0 = h * fscale * sqrt(sum L^2 / sum h^2)
-    (Persson & Strang 2004); vertices on a box side slide along it, corners stay.
-    Returns the new points and the largest move relative to the local spacing.
-    """
+
+def _apply_move(p, d, hp, box, tol, pinned):
+    """Host: move ``p (n, 2)`` by ``d (n, 2)``, vertices on a box side sliding along it,
+    corners and ``pinned`` still; returns the new points and the largest move / h."""
     xmin, xmax, zmin, zmax = box
-    n = len(p)
-    bv = p[src] - p[dst]
-    L = np.sqrt((bv**2).sum(1))
-    hb = 0.5 * (hp[src] + hp[dst])
-    L0 = hb * (fscale * np.sqrt((L**2).sum() / (hb**2).sum()))
-    F = deltat * np.maximum(L0 - L, 0.0) / L
-    d = np.column_stack([np.bincount(src, F * bv[:, 0], n), np.bincount(src, F * bv[:, 1], n)])
     d[(np.abs(p[:, 0] - xmin) < tol) | (np.abs(p[:, 0] - xmax) < tol), 0] = 0.0
     d[(np.abs(p[:, 1] - zmin) < tol) | (np.abs(p[:, 1] - zmax) < tol), 1] = 0.0
     if pinned is not None:
         d[pinned] = 0.0
     new = np.clip(p + d, [xmin, zmin], [xmax, zmax])
-    return new, float(np.max(np.sqrt((d**2).sum(1)) / hp))
+    return new, float(np.sqrt(np.max(np.square(d).sum(1) / np.square(hp))))
 
 
-def _triangulate(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Host: scipy Delaunay -> (counter-clockwise triangles without (near) zero-area ones, unique edges)."""
-    d = Delaunay(p)
-    simp = d.simplices.astype(np.int64)
-    # each edge once: the half-edge opposite vertex v of triangle k, kept where the
-    # neighbour across it has a smaller index (or is the outside, -1)
-    k, v = np.nonzero(d.neighbors < np.arange(len(simp))[:, None])
-    bars = np.column_stack([simp[k, (v + 1) % 3], simp[k, (v + 2) % 3]])
-    return _orient_clean(p, simp), bars
+def _knn_step(p, hp, nb, box, tol, pinned=None, fscale: float = 1.2, deltat: float = 0.2):
+    """Host: one DistMesh step on the bars from each vertex to its neighbours ``nb (n, k)``
+    (the force on the vertex only). A dense (n, k) table: no scatter. The bars in
+    float32: the step is memory-bound, and float32 took a third of the time of float64 at
+    7e5 vertices; coordinates from the box corner round to 6e-8 of the box, on model2 at
+    1e6 triangles 1e-4 of the spacing, far below the moves (0.07 h a step at the end)."""
+    q = (p - np.array([box[0], box[2]])).astype(np.float32)
+    x, z, h = np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1]), hp.astype(np.float32)
+    dx, dz = x[:, None] - x[nb], z[:, None] - z[nb]  # (n, k) each
+    L = np.sqrt(dx * dx + dz * dz)
+    F = _force(L, 0.5 * (h[:, None] + h[nb]), fscale, deltat)
+    d = np.column_stack([(F * dx).sum(1), (F * dz).sum(1)]).astype(np.float64)  # (n, 2)
+    return _apply_move(p, d, hp, box, tol, pinned)
 
 
-def _orient_clean(p: np.ndarray, tri: np.ndarray, rtol: float = 1e-10) -> np.ndarray:
-    """Host: flip clockwise triangles, drop triangles with area below rtol * (longest edge)^2."""
-    s = signed_areas_host(p, tri)
-    flip = s < 0
-    tri = tri.copy()
-    tri[flip] = tri[flip][:, [0, 2, 1]]
-    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
-    lmax2 = np.maximum.reduce([((b - a) ** 2).sum(1), ((c - b) ** 2).sum(1), ((a - c) ** 2).sum(1)])
-    return tri[np.abs(s) > rtol * lmax2]
+def _edge_step(p, hp, bars, box, tol, pinned=None, fscale: float = 1.2, deltat: float = 0.2):
+    """Host: one DistMesh step on the undirected edges ``bars (e, 2)``, equal and opposite
+    forces at the two ends (the same step as the two directed bars of each edge)."""
+    i, j = bars[:, 0], bars[:, 1]
+    bv = p[i] - p[j]  # (e, 2)
+    L = np.sqrt(np.square(bv).sum(1))
+    f = _force(L, 0.5 * (hp[i] + hp[j]), fscale, deltat)[:, None] * bv  # (e, 2)
+    n = len(p)
+    d = np.column_stack([np.bincount(i, f[:, c], n) - np.bincount(j, f[:, c], n) for c in (0, 1)])
+    return _apply_move(p, d, hp, box, tol, pinned)
+
+
+# The nearest-neighbour bars are re-queried when 1% of the vertices have moved ttol since
+# the last query, not the first one: a few vertices beside the curve and box vertices keep
+# moving 0.07 h a step. Measured on model2 at 1.4e5 triangles: 6 queries instead of 11 in
+# the 50 steps, q mean 0.969 instead of 0.966, f1 0.039 instead of 0.042 (at 0.999: 8, 0.968).
+KNN_REBUILD_QUANTILE = 0.99
+
+
+def _moved(p, plast, hp, quantile: float) -> float:
+    """The ``quantile`` of the squared moves / h^2 since ``plast`` (host)."""
+    r = np.square(p - plast).sum(1) / np.square(hp)  # (n,)
+    return float(r.max() if quantile >= 1.0 else np.quantile(r, quantile, method="higher"))
+
+
+def _delaunay_of(p, previous, box, tol):
+    """Host: the Delaunay triangles of ``p``: the flip repair of ``previous`` (a
+    triangulation of the same points before they moved) where it is valid, else Qhull's.
+
+    A vertex clipped onto a box side flattens the triangle it made with two side vertices;
+    that triangle goes first (Qhull's triangulation drops it too)."""
+    if previous is None:
+        return triangulate(p)
+    flat = np.zeros(len(previous), bool)
+    for c, v in ((0, box[0]), (0, box[1]), (1, box[2]), (1, box[3])):
+        flat |= (np.abs(p[:, c] - v) < tol)[previous].all(axis=1)
+    tri = repair(p, previous[~flat])
+    return triangulate(p) if tri is None else tri
 
 
 def _distmesh(
@@ -115,14 +151,14 @@ def _distmesh(
 ) -> tuple[Float[np.ndarray, "n 2"], Int[np.ndarray, "m 3"] | None, Float[np.ndarray, "n 2"]]:
     """DistMesh (Persson & Strang 2004) on ``p (n, 2)``: first on k-nearest-neighbour bars
     (a KD-tree query is much cheaper than a Delaunay), then on the Delaunay edges,
-    re-building the bars only when a vertex has moved more than ttol of its spacing since
-    the last build. ``report(it, total, nrebuild)`` or None hears of each step.
+    re-building the bars when a vertex (kNN: 1% of them) has moved more than ttol of its
+    spacing since the last build (a Delaunay after the first one: a flip repair of the last).
+    ``report(it, total, move, nrebuild)`` or None hears of each step.
 
     Returns the points, the last Delaunay triangles (None if none was made) and the
     points they were made from.
     """
     xmin, xmax, zmin, zmax = box
-    n = len(p)
     tol = 1e-9 * max(xmax - xmin, zmax - zmin)
     plast = np.full_like(p, np.inf)
     hp = hfun(p)
@@ -133,17 +169,20 @@ def _distmesh(
         delaunay_phase = it >= iterations
         if delaunay_phase and it == iterations:
             plast = np.full_like(p, np.inf)
-        if np.max(np.linalg.norm(p - plast, axis=1) / hp) > ttol:
+        if _moved(p, plast, hp, 1.0 if delaunay_phase else KNN_REBUILD_QUANTILE) > ttol**2:
             if delaunay_phase:
-                tri, bars = _triangulate(p)
-                src, dst = np.concatenate([bars[:, 0], bars[:, 1]]), np.concatenate([bars[:, 1], bars[:, 0]])
+                tri = _delaunay_of(p, tri, box, tol)
+                bars = unique_edges(tri, len(p))
             else:
                 _, nb = cKDTree(p, balanced_tree=False, compact_nodes=False).query(p, k=knn + 1, workers=-1)
-                src, dst = np.repeat(np.arange(n), knn), nb[:, 1:].ravel()
+                nb = nb[:, 1:]  # (n, knn) without the vertex itself
             plast = p.copy()
             nrebuild += 1
         hp = hfun(p)
-        p, move = _distmesh_step(p, hp, src, dst, box, tol, pinned=pinned)
+        if delaunay_phase:
+            p, move = _edge_step(p, hp, bars, box, tol, pinned=pinned)
+        else:
+            p, move = _knn_step(p, hp, nb, box, tol, pinned=pinned)
         if report is not None:
             report(it + 1, total, move, nrebuild)
     return p, tri, plast
@@ -153,19 +192,21 @@ def _finish(
     p: Float[np.ndarray, "n 2"], pinned: Bool[np.ndarray, " n"], tri: Int[np.ndarray, "m 3"] | None,
     plast: Float[np.ndarray, "n 2"], hfun, box: Box,
 ) -> tuple[Float[np.ndarray, "n2 2"], Int[np.ndarray, "m2 3"], Bool[np.ndarray, " n2"]]:
-    """The final triangles of the smoothed points: crowded side points dropped, a fresh
-    Delaunay where the points moved since the last one, unused vertices removed."""
+    """The final triangles of the smoothed points: crowded side points dropped, the
+    Delaunay triangles where the points moved since the last ones, unused vertices removed."""
     xmin, xmax, zmin, zmax = box
     tol = 1e-9 * max(xmax - xmin, zmax - zmin)
     # An interior point that the smoother pressed against a box side would make a sliver
     # with the side points there: drop it.
     dside = np.minimum.reduce([p[:, 0] - xmin, xmax - p[:, 0], p[:, 1] - zmin, zmax - p[:, 1]])
     crowd = (dside > tol) & (dside < 0.3 * hfun(p)) & ~pinned
-    if crowd.any():
-        p, pinned = p[~crowd], pinned[~crowd]
-        tri = None
-    if tri is None or len(p) != len(plast) or np.any(p != plast):
-        tri, _ = _triangulate(p)
+    if tri is None or np.any(p != plast):
+        tri = _delaunay_of(p, tri, box, tol)
+    if crowd.any():  # they are left unused, and go below
+        tri = remove_vertices(p, tri, crowd)
+        if tri is None:
+            tri = triangulate(p[~crowd])
+            p, pinned = p[~crowd], pinned[~crowd]
     used = np.zeros(len(p), bool)
     used[tri.ravel()] = True
     if not used.all():
@@ -197,9 +238,10 @@ def size_adapted_mesh(
     result depends only on the inputs and ``seed``.
 
     ``iterations`` DistMesh steps run on k-nearest-neighbour bars (``knn`` neighbours,
-    re-queried when a vertex has moved ``ttol`` of its spacing), then ``polish`` steps on
-    the Delaunay edges (re-triangulated on the same rule); a final Delaunay gives the
-    triangles. ``curves`` (Curve objects) get vertices along them at the local spacing,
+    re-queried when 1% of the vertices have moved ``ttol`` of their spacing), then
+    ``polish`` steps on the Delaunay edges (re-triangulated when a vertex has); a final
+    Delaunay gives the triangles (after the first Qhull one, each is a flip repair of the
+    last, see `_delaunay`). ``curves`` (Curve objects) get vertices along them at the local spacing,
     held still while the others settle, with no other vertex within about h/2 of them:
     the start is then close to conforming. ``progress(stage, i, n, info)`` (or a
     ``logging.Logger``, at INFO) hears of the stages "points", "smooth" (each step) and

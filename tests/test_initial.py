@@ -231,3 +231,100 @@ def test_options_reach_the_smoother():
     assert a.points.shape != b.points.shape or not np.array_equal(a.points, b.points)
     assert (signed_areas_host(a.points, a.triangles) > 0).all()
 
+
+
+# --------------------------------------------------------------------------- the fast paths
+
+
+def _canon(tri):
+    return np.unique(np.sort(np.asarray(tri), axis=1), axis=0)
+
+
+def _box_points(rng, n_side=12, n_inner=300):
+    """Points of the unit box: the corners, points on the sides, jittered interior points."""
+    t = np.linspace(0.0, 1.0, n_side + 1)[1:-1]
+    sides = np.concatenate([np.c_[t, 0 * t], np.c_[t, 0 * t + 1], np.c_[0 * t, t], np.c_[0 * t + 1, t]])
+    corners = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    m = int(np.sqrt(n_inner))
+    i, j = np.meshgrid(np.arange(m), np.arange(m))
+    inner = np.c_[(i + 0.5 * (j % 2)).ravel(), j.ravel() * np.sqrt(3) / 2] / m * 0.85 + 0.06
+    inner += 0.15 / m * rng.standard_normal(inner.shape)  # well spaced, not degenerate
+    return np.concatenate([corners, sides, inner]), len(corners) + len(sides)
+
+
+def test_flip_repair_gives_qhulls_triangles_after_small_moves():
+    from meshopt_jax._delaunay import repair, triangulate
+
+    rng = np.random.default_rng(5)
+    p, nfixed = _box_points(rng)
+    tri = triangulate(p)
+    q = p.copy()
+    q[nfixed:] += 0.006 * rng.standard_normal((len(p) - nfixed, 2))  # moves that turn no triangle over
+    assert (signed_areas_host(q, tri) > 0).all()
+    fixed = repair(q, tri)
+    assert fixed is not None
+    assert not np.array_equal(_canon(tri), _canon(triangulate(q)))  # the moves did change the Delaunay
+    np.testing.assert_array_equal(_canon(fixed), _canon(triangulate(q)))
+    assert (signed_areas_host(q, fixed) > 0).all()
+
+
+def test_flip_repair_refuses_a_turned_over_triangle():
+    from meshopt_jax._delaunay import repair, triangulate
+
+    rng = np.random.default_rng(6)
+    p, nfixed = _box_points(rng)
+    tri = triangulate(p)
+    q = p.copy()
+    q[nfixed:] += 0.05 * rng.standard_normal((len(p) - nfixed, 2))
+    assert (signed_areas_host(q, tri) <= 0).any()
+    assert repair(q, tri) is None
+
+
+def test_removing_vertices_gives_qhulls_triangles_of_the_rest():
+    from meshopt_jax._delaunay import remove_vertices, triangulate
+
+    rng = np.random.default_rng(7)
+    p, nfixed = _box_points(rng)
+    gone = np.zeros(len(p), bool)
+    gone[nfixed + rng.choice(len(p) - nfixed, 12, replace=False)] = True
+    gone[nfixed : nfixed + 2] = True  # two more, likely neighbours of others
+    out = remove_vertices(p, triangulate(p), gone)
+    keep = np.flatnonzero(~gone)
+    np.testing.assert_array_equal(_canon(out), _canon(keep[triangulate(p[keep])]))
+    assert not np.isin(out, np.flatnonzero(gone)).any()
+
+
+def _reference_step(p, hp, src, dst, box, fscale=1.2, deltat=0.2):
+    """Persson & Strang's step, bar by bar in Python (force on src), box sides sliding."""
+    L = np.array([np.linalg.norm(p[s] - p[d]) for s, d in zip(src, dst)])
+    hb = np.array([0.5 * (hp[s] + hp[d]) for s, d in zip(src, dst)])
+    L0 = hb * fscale * np.sqrt(np.sum(L**2) / np.sum(hb**2))
+    d = np.zeros_like(p)
+    for e, (s, t) in enumerate(zip(src, dst)):
+        d[s] += deltat * max(L0[e] - L[e], 0.0) / L[e] * (p[s] - p[t])
+    d[np.isclose(p[:, 0], box[0]) | np.isclose(p[:, 0], box[1]), 0] = 0.0
+    d[np.isclose(p[:, 1], box[2]) | np.isclose(p[:, 1], box[3]), 1] = 0.0
+    return np.clip(p + d, [box[0], box[2]], [box[1], box[3]])
+
+
+def test_distmesh_steps_match_a_bar_by_bar_reference():
+    from scipy.spatial import cKDTree
+
+    from meshopt_jax._delaunay import triangulate, unique_edges
+    from meshopt_jax._initial import _edge_step, _knn_step
+
+    rng = np.random.default_rng(8)
+    p, _ = _box_points(rng, n_side=5, n_inner=40)
+    p = p * [300.0, 200.0] + [1000.0, 500.0]
+    box = (1000.0, 1300.0, 500.0, 700.0)
+    hp = 25.0 + 10.0 * rng.random(len(p))
+    _, nb = cKDTree(p).query(p, k=7)
+    nb = nb[:, 1:]
+    got, _ = _knn_step(p, hp, nb, box, 1e-9)
+    want = _reference_step(p, hp, np.repeat(np.arange(len(p)), 6), nb.ravel(), box)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-4)  # float32 bars: 1e-6 of the 300 m box
+    assert np.abs(want - p).max() > 1.0  # the step does move vertices
+    bars = unique_edges(triangulate(p), len(p))
+    got, _ = _edge_step(p, hp, bars, box, 1e-9)
+    both = np.concatenate([bars, bars[:, ::-1]])
+    np.testing.assert_allclose(got, _reference_step(p, hp, both[:, 0], both[:, 1], box), rtol=0, atol=1e-9)
