@@ -43,7 +43,7 @@ def _orient_clean(p: np.ndarray, tri: np.ndarray, rtol: float = 1e-10) -> np.nda
 
 def _longest_squared(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
     a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
-    return np.maximum.reduce([((b - a) ** 2).sum(1), ((c - b) ** 2).sum(1), ((a - c) ** 2).sum(1)])
+    return np.maximum.reduce([(v - u)[:, 0] ** 2 + (v - u)[:, 1] ** 2 for u, v in ((a, b), (b, c), (c, a))])
 
 
 def triangulate(p: Float[np.ndarray, "n 2"]) -> Int[np.ndarray, "m 3"]:
@@ -55,7 +55,7 @@ def _incircle(p: np.ndarray, a, b, c, d) -> np.ndarray:
     """> 0 where d lies inside the circle through the counter-clockwise a, b, c, scaled
     by the fourth power of the local length so that one tolerance fits every size."""
     ad, bd, cd = p[a] - p[d], p[b] - p[d], p[c] - p[d]  # (e, 2) each
-    la, lb, lc = (ad**2).sum(1), (bd**2).sum(1), (cd**2).sum(1)
+    la, lb, lc = (u[:, 0] ** 2 + u[:, 1] ** 2 for u in (ad, bd, cd))
     det = (
         la * (bd[:, 0] * cd[:, 1] - bd[:, 1] * cd[:, 0])
         - lb * (ad[:, 0] * cd[:, 1] - ad[:, 1] * cd[:, 0])

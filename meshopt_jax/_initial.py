@@ -87,7 +87,7 @@ def _apply_move(p, d, hp, box, tol, pinned):
     if pinned is not None:
         d[pinned] = 0.0
     new = np.clip(p + d, [xmin, zmin], [xmax, zmax])
-    return new, float(np.sqrt(np.max(np.square(d).sum(1) / np.square(hp))))
+    return new, float(np.sqrt(np.max((d[:, 0] ** 2 + d[:, 1] ** 2) / np.square(hp))))
 
 
 def _knn_step(p, hp, nb, box, tol, pinned=None, fscale: float = 1.2, deltat: float = 0.2):
@@ -101,7 +101,8 @@ def _knn_step(p, hp, nb, box, tol, pinned=None, fscale: float = 1.2, deltat: flo
     dx, dz = x[:, None] - x[nb], z[:, None] - z[nb]  # (n, k) each
     L = np.sqrt(dx * dx + dz * dz)
     F = _force(L, 0.5 * (h[:, None] + h[nb]), fscale, deltat)
-    d = np.column_stack([(F * dx).sum(1), (F * dz).sum(1)]).astype(np.float64)  # (n, 2)
+    # einsum: a quarter of the time of .sum(1) over the short axis
+    d = np.column_stack([np.einsum("nk,nk->n", F, dx), np.einsum("nk,nk->n", F, dz)]).astype(np.float64)  # (n, 2)
     return _apply_move(p, d, hp, box, tol, pinned)
 
 
@@ -110,7 +111,7 @@ def _edge_step(p, hp, bars, box, tol, pinned=None, fscale: float = 1.2, deltat: 
     forces at the two ends (the same step as the two directed bars of each edge)."""
     i, j = bars[:, 0], bars[:, 1]
     bv = p[i] - p[j]  # (e, 2)
-    L = np.sqrt(np.square(bv).sum(1))
+    L = np.sqrt(bv[:, 0] ** 2 + bv[:, 1] ** 2)
     f = _force(L, 0.5 * (hp[i] + hp[j]), fscale, deltat)[:, None] * bv  # (e, 2)
     n = len(p)
     d = np.column_stack([np.bincount(i, f[:, c], n) - np.bincount(j, f[:, c], n) for c in (0, 1)])
@@ -121,13 +122,15 @@ def _edge_step(p, hp, bars, box, tol, pinned=None, fscale: float = 1.2, deltat: 
 # the last query, not the first one: a few vertices beside the curve and box vertices keep
 # moving 0.07 h a step. Measured on model2 at 1.4e5 triangles: 6 queries instead of 11 in
 # the 50 steps, q mean 0.969 instead of 0.966, f1 0.039 instead of 0.042 (at 0.999: 8, 0.968).
-KNN_REBUILD_QUANTILE = 0.99
+KNN_REBUILD_SHARE = 0.01
 
 
-def _moved(p, plast, hp, quantile: float) -> float:
-    """The ``quantile`` of the squared moves / h^2 since ``plast`` (host)."""
-    r = np.square(p - plast).sum(1) / np.square(hp)  # (n,)
-    return float(r.max() if quantile >= 1.0 else np.quantile(r, quantile, method="higher"))
+def _moved(p, plast, hp, ttol: float, share: float) -> bool:
+    """Whether more than ``share`` of the vertices (0: any) have moved more than ttol of
+    their spacing since ``plast`` (host; a count, cheaper than a quantile)."""
+    u = p - plast  # (n, 2)
+    far = u[:, 0] ** 2 + u[:, 1] ** 2 > np.square(ttol * hp)
+    return bool(np.count_nonzero(far) > share * len(p))
 
 
 def _delaunay_of(p, previous, box, tol):
@@ -169,7 +172,7 @@ def _distmesh(
         delaunay_phase = it >= iterations
         if delaunay_phase and it == iterations:
             plast = np.full_like(p, np.inf)
-        if _moved(p, plast, hp, 1.0 if delaunay_phase else KNN_REBUILD_QUANTILE) > ttol**2:
+        if _moved(p, plast, hp, ttol, 0.0 if delaunay_phase else KNN_REBUILD_SHARE):
             if delaunay_phase:
                 tri = _delaunay_of(p, tri, box, tol)
                 bars = unique_edges(tri, len(p))
