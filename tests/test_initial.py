@@ -328,3 +328,22 @@ def test_distmesh_steps_match_a_bar_by_bar_reference():
     got, _ = _edge_step(p, hp, bars, box, 1e-9)
     both = np.concatenate([bars, bars[:, ::-1]])
     np.testing.assert_allclose(got, _reference_step(p, hp, both[:, 0], both[:, 1], box), rtol=0, atol=1e-9)
+
+
+def test_the_flip_repairs_give_the_mesh_that_qhull_everywhere_gives(monkeypatch):
+    # The same run with every Delaunay from Qhull (the repairs refused): the same mesh.
+    from meshopt_jax import _initial as initial
+
+    ex = examples.load("model2")
+    size = size_field(ex.model, scaleref=ex.scaleref / 2)  # a size with crowded side vertices
+    used = []
+    for name in ("repair", "remove_vertices"):
+        real = getattr(initial, name)
+        monkeypatch.setattr(initial, name, lambda *a, _f=real, _n=name: used.append(_n) or _f(*a))
+    fast = initial_mesh(ex.model, ex.curves, size=size)
+    assert {"repair", "remove_vertices"} <= set(used)  # both fast paths ran
+    monkeypatch.setattr(initial, "repair", lambda *a, **k: None)
+    monkeypatch.setattr(initial, "remove_vertices", lambda *a, **k: None)
+    slow = initial_mesh(ex.model, ex.curves, size=size)
+    np.testing.assert_allclose(fast.points, slow.points, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(fast.triangles, slow.triangles)
