@@ -154,7 +154,7 @@ def snap_to_curves(
         proj = curve.project(pts[chain]).points
         fresh = np.isnan(target[chain, 0])
         target[chain[fresh]] = proj[fresh]
-    keys = key_points(curves)
+    keys = np.unique(key_points(curves), axis=0)  # a corner that is also a junction: once
     moving = np.flatnonzero(~np.isnan(target[:, 0]))
     at_key = np.zeros(len(pts), bool)
     if len(keys) and len(moving):
@@ -164,10 +164,9 @@ def snap_to_curves(
         # outside the domain with one triangle, issue 20).
         d = np.linalg.norm(pts[moving][None, :, :] - keys[:, None, :], axis=2)
         d = np.where(_on_same_curve(keys, moving, curves, chains, len(pts), pts), d, np.inf)
-        found = np.isfinite(d).any(axis=1)
-        nearest = moving[np.argmin(d, axis=1)][found]
-        target[nearest] = keys[found]
-        at_key[nearest] = True
+        key, vertex = _assign(d)
+        target[moving[vertex]] = keys[key]
+        at_key[moving[vertex]] = True
     step = np.zeros_like(pts)
     step[moving] = target[moving] - pts[moving]
     frac = np.ones(len(pts))
@@ -183,6 +182,28 @@ def snap_to_curves(
     snapped = np.zeros(len(pts), bool)
     snapped[moving] = frac[moving] == 1.0
     return pts + frac[:, None] * step, snapped, at_key & snapped
+
+
+def _assign(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Key points to vertices, one each, nearest pairs first (greedy on the ``(h, m)``
+    distances; inf: not allowed). Two key points nearer each other than the chain's spacing
+    (the teeth of a sharp zigzag) took the same vertex, and one tooth was cut: 32 of 204
+    on the zigzag model. Each key point tries its 8 nearest allowed vertices."""
+    near = np.argsort(d, axis=1, kind="stable")[:, :8]  # (h, 8): a key's candidates
+    h = np.repeat(np.arange(d.shape[0]), near.shape[1])
+    m = near.ravel()
+    ok = np.isfinite(d[h, m])
+    h, m = h[ok], m[ok]
+    order = np.argsort(d[h, m], kind="stable")
+    key_used, vertex_used = np.zeros(d.shape[0], bool), np.zeros(d.shape[1], bool)
+    keys, verts = [], []
+    for k, v in zip(h[order].tolist(), m[order].tolist()):
+        if key_used[k] or vertex_used[v]:
+            continue
+        key_used[k] = vertex_used[v] = True
+        keys.append(k)
+        verts.append(v)
+    return np.asarray(keys, np.int64), np.asarray(verts, np.int64)
 
 
 def _on_same_curve(keys, moving, curves, chains, n: int, pts) -> np.ndarray:

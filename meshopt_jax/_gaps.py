@@ -37,9 +37,20 @@ _FACING = 0.5
 _NEAREST = 16
 
 
+def subdivide(loop: Float[np.ndarray, "m 2"], spacing: float) -> Float[np.ndarray, "l 2"]:
+    """A path with every segment cut into pieces at most ``spacing`` long, its own points
+    (a curve's corners) all kept (host). Not `Curve.resample`: that validates the new
+    curve (an O(l^2) self-crossing test: 10 s at 1e5 triangles, ~100 s at 1e6)."""
+    a, b = loop[:-1], loop[1:]
+    n = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / spacing).astype(np.int64))
+    seg = np.repeat(np.arange(len(a)), n)
+    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+    return np.vstack([a[seg] + t[:, None] * (b - a)[seg], loop[-1:]])
+
+
 def _pieces(curves: Sequence[Curve], spacing: float):
-    """Each curve resampled at ``spacing`` (corners kept): its segments' end points (host)."""
-    loops = [c.resample(spacing).loop_points() for c in curves]  # (l_i, 2) each
+    """Each curve cut every ``spacing`` metres (corners kept): its segments' end points (host)."""
+    loops = [subdivide(c.loop_points(), spacing) for c in curves]  # (l_i, 2) each
     return [(lp[:-1], lp[1:]) for lp in loops]
 
 
@@ -90,45 +101,60 @@ def curve_gaps(
     return np.vstack(out_p), np.vstack(out_q), np.concatenate(out_g)
 
 
-def limit_gaps(
-    size: SizeField, curves: Sequence[Curve], *, across: float, grade: float, floor: float
-) -> SizeField:
-    """``size`` lowered so that ``across`` elements fit across every gap between curves (host).
-
-    The limit ``gap / (1.5 across)`` is put on the grid nodes around each gap sample, graded
-    at ``grade`` (metres of size per metre) and taken where it is smaller than ``size``, but
-    never below ``floor`` times ``size`` (a pinch-out's tip would otherwise ask for nothing).
-    ``across`` 0 returns ``size`` itself; so does a set of curves without a narrow gap.
-    """
-    if across == 0:
-        return size
-    if not (np.isfinite(across) and across > 0):
+def gap_limits(
+    size: SizeField, curves: Sequence[Curve], across: float
+) -> tuple[Float[np.ndarray, "k 2"], Float[np.ndarray, " k"]]:
+    """Points across each narrow gap and the inscribed diameter ``gap / (1.5 across)`` they
+    need, where that is below ``size`` (host); none for ``across`` 0."""
+    if not (np.isfinite(across) and across >= 0):
         raise MeshoptError(f"across must be a number of elements >= 0, got {across!r}")
-    h = size.values
+    if across == 0:
+        return np.zeros((0, 2)), np.zeros(0)
     # half a grid cell along the curves, so that every grid node beside a gap gets its limit
     spacing = min(0.25 * float(np.min(size.sample(np.vstack([c.points for c in curves])))), 0.5 * min(size.spacing))
     p, q, gap = curve_gaps(curves, spacing)
     want = gap / (1.5 * across)  # (k,)
     narrow = want < size.sample(p)
-    if not narrow.any():
+    p, q, want = p[narrow], q[narrow], want[narrow]
+    if not len(p):
+        return np.zeros((0, 2)), np.zeros(0)
+    # the whole segment p -> q, every half grid cell, carries the limit
+    n = int(np.ceil(np.max(np.linalg.norm(q - p, axis=1)) / (0.5 * min(size.spacing)))) + 1
+    s = np.linspace(0.0, 1.0, n + 1)[None, :, None]
+    return (p[:, None, :] + s * (q - p)[:, None, :]).reshape(-1, 2), np.repeat(want, n + 1)
+
+
+def lower_size(
+    size: SizeField, points: Float[np.ndarray, "k 2"], want: Float[np.ndarray, " k"], *, grade: float, floor: float
+) -> SizeField:
+    """``size`` lowered to ``want`` on the grid nodes around each point, graded at ``grade``
+    (metres of size per metre), never below ``floor`` times ``size``; ``size`` itself when
+    no point asks for less (host)."""
+    h = size.values
+    low = want < size.sample(points) if len(points) else np.zeros(0, bool)
+    if not low.any():
         return size
-    limit = _across(h.shape, size, p[narrow], q[narrow], want[narrow])
+    points, want = points[low], want[low]
+    limit = np.full(h.shape, np.inf)
+    dx, dz = size.spacing
+    nz, nx = h.shape
+    fx = np.floor((points[:, 0] - size.origin[0]) / dx).astype(int)
+    fz = np.floor((points[:, 1] - size.origin[1]) / dz).astype(int)
+    for ox in (0, 1):  # the four grid nodes around each point
+        for oz in (0, 1):
+            np.minimum.at(limit, (np.clip(fz + oz, 0, nz - 1), np.clip(fx + ox, 0, nx - 1)), want)
     limit = limit_gradation(np.minimum(limit, np.max(h)), size.spacing, grade)
     return SizeField(np.maximum(np.minimum(h, limit), floor * h), size.spacing, size.origin)
 
 
-def _across(shape, size: SizeField, p, q, want) -> Float[np.ndarray, "nz nx"]:
-    """``want`` on the grid nodes around every point of each gap segment p -> q, inf elsewhere."""
-    dx, dz = size.spacing
-    n = int(np.ceil(np.max(np.linalg.norm(q - p, axis=1)) / min(dx, dz))) + 1
-    s = np.linspace(0.0, 1.0, n + 1)[None, :, None]
-    pts = (p[:, None, :] + s * (q - p)[:, None, :]).reshape(-1, 2)  # (k (n+1), 2)
-    val = np.repeat(want, n + 1)
-    limit = np.full(shape, np.inf)
-    nz, nx = shape
-    fx = np.floor((pts[:, 0] - size.origin[0]) / dx).astype(int)
-    fz = np.floor((pts[:, 1] - size.origin[1]) / dz).astype(int)
-    for ox in (0, 1):  # the four grid nodes around each point
-        for oz in (0, 1):
-            np.minimum.at(limit, (np.clip(fz + oz, 0, nz - 1), np.clip(fx + ox, 0, nx - 1)), val)
-    return limit
+def limit_gaps(
+    size: SizeField, curves: Sequence[Curve], *, across: float, grade: float, floor: float
+) -> SizeField:
+    """``size`` lowered so that ``across`` elements fit across every gap between curves (host).
+
+    The limit ``gap / (1.5 across)`` is put on the grid nodes along each gap, graded at
+    ``grade`` and taken where it is smaller than ``size``, but never below ``floor`` times
+    ``size`` (a pinch-out's tip would otherwise ask for nothing). ``across`` 0 returns
+    ``size`` itself; so does a set of curves without a narrow gap.
+    """
+    return lower_size(size, *gap_limits(size, curves, across), grade=grade, floor=floor)

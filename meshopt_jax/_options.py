@@ -216,6 +216,7 @@ class Stage2Options:
 
     max_rounds: int = 6
     round_max_steps: int | None = None
+    ftol: float | None = None
     f3_decrease: float = 0.999
     flip_trade: tuple[float, float, float] = (0.5, 0.8, 10.0)
 
@@ -223,6 +224,8 @@ class Stage2Options:
         _set(self, max_rounds=_integer(self.max_rounds, "max_rounds", low=1))
         if self.round_max_steps is not None:
             _set(self, round_max_steps=_integer(self.round_max_steps, "round_max_steps", low=1))
+        if self.ftol is not None:
+            _set(self, ftol=_number(self.ftol, "ftol", high=1.0))
         _set(self, f3_decrease=_number(self.f3_decrease, "f3_decrease", strict=True, high=1.0))
         _set(self, flip_trade=_trade(self.flip_trade, "flip_trade"))
 
@@ -340,6 +343,10 @@ class CurveOptions:
             (``quality_report``'s curve distance); the result's status names the curves
             farther off ("curves off: ..."), so a mesh that misses a curve is never called
             "ok". 0.1: the issue's bound; the built-in smooth models reach 0.03-0.06.
+        follow: "refine": the size field is lowered where a curve bends or turns within an
+            element, until edges between its key points can follow it within
+            ``tolerance`` (``_features``; the smallest di/scl pays, never below
+            ``gap_floor``); "off": the velocity's size only.
         across: where two curves face each other closer than this many elements (a
             pinch-out, an interface near the boundary), the size field is lowered so that
             ``across`` layers of triangles fit between them (``_gaps.limit_gaps``); 0 turns
@@ -352,6 +359,7 @@ class CurveOptions:
 
     join_tolerance: float = 0.5
     tolerance: float = 0.1
+    follow: str = "refine"
     across: float = 1.0
     gap_grade: float = 0.25
     gap_floor: float = 0.25
@@ -359,6 +367,7 @@ class CurveOptions:
     def __post_init__(self):
         _set(self, join_tolerance=_number(self.join_tolerance, "join_tolerance", high=10.0),
              tolerance=_number(self.tolerance, "tolerance", strict=True, high=10.0),
+             follow=_choice(self.follow, "follow", ("refine", "off")),
              across=_number(self.across, "across", high=10.0),
              gap_grade=_number(self.gap_grade, "gap_grade", low=1e-3, high=10.0),
              gap_floor=_number(self.gap_floor, "gap_floor", low=1e-3, high=1.0))

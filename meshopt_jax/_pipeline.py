@@ -15,7 +15,8 @@ import numpy as np
 from . import _stages as stages
 from ._curves import Curve
 from ._errors import MeshoptError
-from ._gaps import limit_gaps
+from ._features import feature_limits
+from ._gaps import gap_limits, lower_size
 from ._joins import Join, join_curves
 from ._mesh import Mesh
 from ._options import Options
@@ -44,9 +45,14 @@ def _joined(curves: list[Curve], size: SizeField, options: Options, progress) ->
 
 
 def _gapped(size: SizeField, curves: list[Curve], options: Options) -> SizeField:
-    """The size field lowered across narrow gaps between the (joined) curves (issue 20 item 3)."""
+    """The size field lowered across narrow gaps between the (joined) curves (issue 20 item
+    3) and, with ``follow="refine"``, where a curve bends or turns within an element (item 2)."""
     c = options.curves
-    return limit_gaps(size, curves, across=c.across, grade=c.gap_grade, floor=c.gap_floor)
+    pts, want = gap_limits(size, curves, c.across)
+    if c.follow == "refine":
+        fp, fw = feature_limits(curves, size, tolerance=c.tolerance, floor=c.gap_floor)
+        pts, want = np.vstack([pts, fp]), np.concatenate([want, fw])
+    return lower_size(size, pts, want, grade=c.gap_grade, floor=c.gap_floor)
 
 
 def optimize(

@@ -112,7 +112,10 @@ class Problem:
         n_triangles: the start's triangle count: every solve's triangle array is padded to
             it, so collapses never recompile.
         corners, key_fixed: ``(n,)`` the bounding-box corners (fixed in stage 2), and the
-            vertices on key points held in the stages when nothing snaps them later.
+            start's vertices on key points (corners, junctions, ends), held in every stage:
+            left free in stages 1 and 2, 41 of the sharp zigzag's 204 corners had drifted
+            too far for the snap to bring a vertex back (0.36 scl off, q min 0.52; held:
+            every corner a vertex, q min 0.68).
         report: ``report(stage, info)`` progress.
     """
 
@@ -163,7 +166,7 @@ class Problem:
             knots=(frozen_array(knots[0]), frozen_array(knots[1])),
             n_triangles=mesh.n_triangles,
             corners=frozen_array(_corner_mask(mesh.points)),
-            key_fixed=frozen_array(_at_key_points(mesh.points, curves) if not snap else np.zeros(mesh.n_points, bool)),
+            key_fixed=frozen_array(_at_key_points(mesh.points, curves)),
             report=stage_reporter(progress),
         )
 

@@ -105,3 +105,53 @@ def test_a_layer_thinner_than_an_element_is_followed_on_both_sides():
     rep0 = mj.quality_report(off.mesh, model, off.curves, scaleref=60.0)
     assert max(v["max"] for v in rep0["curves"].values()) > 0.1
     assert off.status.startswith("curves off: ") and "B" in off.status
+
+
+def test_feature_limits_follow_bends_and_key_point_pieces():
+    """follow="refine" (issue 20 item 2): a straight or gently curved curve asks nothing; a
+    zigzag's pieces between corners bound the edge (d <= piece / sqrt(3)); a bump narrower
+    than an element asks for a size whose chord misses it by at most the tolerance."""
+    from meshopt_jax._features import feature_limits
+
+    size = _flat_size(100.0)
+    xs = np.linspace(0, W, 401)
+    smooth = mj.Curve(np.c_[xs, 800 + 100 * np.sin(2 * np.pi * xs / W)], name="s")  # R ~ 4000 m
+    p, w = feature_limits([BOX, smooth], size, tolerance=0.1, floor=0.25)
+    assert len(p) == 0
+    xz = np.arange(0, W + 1, 40.0)
+    zig = mj.Curve(np.c_[xz, 800 + 30 * (np.arange(len(xz)) % 2)], name="z")  # pieces of 50 m
+    p, w = feature_limits([zig], size, tolerance=0.1, floor=0.25)
+    assert len(p) > 0 and np.allclose(w, 50.0 / np.sqrt(3.0))
+    bump_x = np.linspace(1900, 2100, 81)
+    bump = np.c_[bump_x, 800 + 15 * np.exp(-(((bump_x - 2000) / 25) ** 2))]  # 15 m high, 50 m wide
+    curve = mj.Curve(np.vstack([[0, 800], bump, [W, 800]]), name="b")
+    p, w = feature_limits([curve], size, tolerance=0.1, floor=0.25)
+    assert len(p) > 0 and np.all(np.abs(p[:, 0] - 2000) < 200) and w.min() >= 25.0 - 1e-9
+    # the chord of an edge of the size asked for (arc length e around the bump's top)
+    # misses it by at most the tolerance; an edge 1 / 0.8 longer (the next size up) would not
+    x = np.linspace(1800, 2200, 40001)
+    z = 800 + 15 * np.exp(-(((x - 2000) / 25) ** 2))
+    arc = np.r_[0, np.cumsum(np.hypot(np.diff(x), np.diff(z)))]
+    mid = arc[np.argmin(np.abs(x - 2000))]
+    top = np.argmin(np.abs(p[:, 0] - 2000))
+
+    def miss(e):
+        win = np.abs(arc - mid) <= e / 2
+        return np.max(z[win] - z[win][0])
+
+    assert miss(np.sqrt(3.0) * w[top]) <= 0.1 * 100 + 0.5
+    assert miss(np.sqrt(3.0) * w[top] / 0.8) > 0.1 * 100
+
+
+@pytest.mark.slow
+def test_sharp_zigzag_is_followed_with_refine():
+    """The thesis's sharp zigzag (teeth under the element size): refine makes every tooth a
+    vertex (status ok, the topography on the edges), where the velocity's size alone cuts
+    them (0.75 scl off)."""
+    ex = mj.examples.load("zigzag")
+    res = mj.mesh_model(ex.model, ex.curves, scaleref=ex.scaleref)
+    rep = mj.quality_report(res.mesh, ex.model, res.curves, scaleref=ex.scaleref)
+    assert res.status == "ok" and rep["curves"]["domain"]["max"] <= 0.1
+    assert rep["q"]["min"] >= 0.5
+    off = mj.mesh_model(ex.model, ex.curves, scaleref=ex.scaleref, options=mj.Options().replace(follow="off"))
+    assert off.status.startswith("curves off: domain")

@@ -1,0 +1,117 @@
+"""Curve features below the element size (issue 20 item 2, "refine"): the size each curve
+needs so that mesh edges can follow it within a tolerance. Host NumPy.
+
+A mesh follows a curve with edges of length e = sqrt(3) d (d the inscribed diameter of a
+near-equilateral triangle) whose end vertices lie on the curve and on its key points (the
+corners turning more than 30 degrees, which the pipeline makes vertices). At each sample p
+of a curve the window of arc length e around p, cut at the key points on either side, is
+replaced by the chord between its ends; the curve's largest distance from that chord is
+what an edge there would miss it by. The size at p is the largest d (a ladder of
+fractions of the velocity's scl, down to ``floor``) whose chord stays within ``tolerance``
+scl of the curve; and an edge is never longer than the piece of curve between two key
+points (else one of them could not be a vertex): teeth of 33 m of arc under 32-47 m
+elements ask for 19 m (0.4-0.6 scl) there, a domain box's corners nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from jaxtyping import Float
+
+from ._curves import Curve
+from ._gaps import subdivide
+from ._sizing import SizeField
+
+# the ladder of d / scl tried, largest first: each step 0.8x, so the size found is within
+# 25 % of the largest that follows the curve
+_LADDER = 0.8 ** np.arange(0, 14)
+_CORNER = 30.0  # degrees: the key points' corner angle (`key_points`)
+
+
+def _corner_flags(loop: Float[np.ndarray, "l 2"], closed: bool) -> np.ndarray:
+    """(l,) True at the key points of one resampled curve: corners and an open curve's ends."""
+    u = loop[1:-1] - loop[:-2]
+    v = loop[2:] - loop[1:-1]
+    cos = np.sum(u * v, axis=1) / np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-300)
+    flags = np.zeros(len(loop), bool)
+    flags[1:-1] = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))) > _CORNER
+    if closed:  # the loop's first and last points are the same point
+        w = loop[1] - loop[0]
+        z = loop[-1] - loop[-2]
+        c0 = np.dot(z, w) / max(np.linalg.norm(z) * np.linalg.norm(w), 1e-300)
+        flags[0] = flags[-1] = np.degrees(np.arccos(np.clip(c0, -1.0, 1.0))) > _CORNER
+    else:
+        flags[0] = flags[-1] = True
+    return flags
+
+
+def _window_miss(p: Float[np.ndarray, "l 2"], lo: np.ndarray, hi: np.ndarray, reach: int) -> np.ndarray:
+    """(l,) the largest distance of p[lo_i..hi_i] from the chord p[lo_i] -> p[hi_i] (host)."""
+    a, b = p[lo], p[hi]
+    ab = b - a
+    length = np.maximum(np.linalg.norm(ab, axis=1), 1e-300)
+    miss = np.zeros(len(p))
+    i = np.arange(len(p))
+    for o in range(-reach, reach + 1):
+        j = np.clip(i + o, 0, len(p) - 1)
+        inside = (j >= lo) & (j <= hi)
+        cross = np.abs(ab[:, 0] * (p[j, 1] - a[:, 1]) - ab[:, 1] * (p[j, 0] - a[:, 0])) / length
+        miss = np.where(inside, np.maximum(miss, cross), miss)
+    return miss
+
+
+def _curve_limits(curve: Curve, size: SizeField, spacing: float, tolerance: float, floor: float):
+    """Sample points of one curve and the inscribed diameter each needs (inf: no limit)."""
+    loop = subdivide(curve.loop_points(), spacing)  # (l, 2)
+    flags = _corner_flags(loop, curve.closed)
+    idx = np.arange(len(loop))
+    prev_key = np.maximum.accumulate(np.where(flags, idx, 0))
+    next_key = np.minimum.accumulate(np.where(flags, idx, len(loop) - 1)[::-1])[::-1]
+    scl = size.sample(loop)  # (l,)
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))]  # (l,)
+    want = np.full(len(loop), np.inf)
+    settled = np.zeros(len(loop), bool)
+    for f in _LADDER[_LADDER >= floor]:
+        half = 0.5 * np.sqrt(3.0) * f * scl  # (l,) half an edge, metres of arc
+        lo = np.maximum(np.searchsorted(arc, arc - half, side="left"), prev_key)
+        hi = np.minimum(np.searchsorted(arc, arc + half, side="right") - 1, next_key)
+        reach = int(max(np.max(idx - lo), np.max(hi - idx)))
+        ok = _window_miss(loop, lo, hi, reach) <= tolerance * scl
+        fresh = ok & ~settled
+        want[fresh] = np.where(f < 1.0, f * scl[fresh], np.inf)
+        settled |= ok
+    want[~settled] = floor * scl[~settled]
+    return loop, np.minimum(want, _piece_limits(loop, flags) / np.sqrt(3.0))
+
+
+def _piece_limits(loop: Float[np.ndarray, "l 2"], flags: np.ndarray) -> np.ndarray:
+    """(l,) the arc length of the piece between the key points around each sample (a key
+    point: the shorter of its two pieces). An edge longer than that cannot have both key
+    points as vertices: the teeth of a sharp zigzag would be cut."""
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))]  # (l,)
+    keys = np.flatnonzero(flags)
+    if len(keys) < 2:
+        return np.full(len(loop), np.inf)
+    pieces = np.diff(arc[keys])  # (K-1,)
+    which = np.clip(np.searchsorted(keys, np.arange(len(loop)), side="right") - 1, 0, len(pieces) - 1)
+    out = pieces[which]
+    at = keys[1:-1]
+    out[at] = np.minimum(pieces[:-1], pieces[1:])
+    return out
+
+
+def feature_limits(
+    curves: Sequence[Curve], size: SizeField, *, tolerance: float, floor: float
+) -> tuple[Float[np.ndarray, "k 2"], Float[np.ndarray, " k"]]:
+    """Points on the curves where the velocity's size is too coarse to follow them within
+    ``tolerance`` scl, and the inscribed diameter each needs (metres)."""
+    spacing = min(0.1 * float(np.min(size.sample(np.vstack([c.points for c in curves])))), 0.5 * min(size.spacing))
+    pts, want = [np.zeros((0, 2))], [np.zeros(0)]
+    for c in curves:
+        p, w = _curve_limits(c, size, spacing, tolerance, floor)
+        keep = w < size.sample(p)
+        pts.append(p[keep])
+        want.append(w[keep])
+    return np.vstack(pts), np.concatenate(want)
