@@ -7,7 +7,8 @@ Benchmarks (``--only`` names): energies (f1+f2 and f1+f2+f3 value and grad, JAX 
 random vs Hilbert order, throughput.png), initial (initial mesh), crossings (host crossing
 search vs crossings, f3 throughput), mesh_model (compilations; exact vs thesis gradient),
 solvers (optx LBFGS/BFGS, optax L-BFGS, SciPy L-BFGS-B, solvers.png), end_to_end
-(mesh_model vs Gmsh on model2 with peak memory).
+(mesh_model vs Gmsh on model2 with peak memory), curves (real curves: sharp zigzag, faulted,
+pinch-out, against Gmsh).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ jax.config.update("jax_enable_x64", True)
 
 from benchmarks import _common  # noqa: E402
 
-ALL = ("energies", "initial", "crossings", "mesh_model", "solvers", "end_to_end")
+ALL = ("energies", "initial", "crossings", "mesh_model", "solvers", "end_to_end", "curves")
 
 
 def main(argv=None) -> dict[str, str]:
@@ -91,8 +92,15 @@ def main(argv=None) -> dict[str, str]:
         body, _ = bench_end_to_end.run(e2e_sizes)
         return {"End to end against Gmsh": body}
 
+    def curves():
+        from benchmarks import bench_curves
+
+        models = ("closing_layer",) if args.quick else bench_curves.MODELS
+        return {bench_curves.TITLE: bench_curves.table(bench_curves.run(models))}
+
     for name, fn in (("energies", energies), ("initial", initial), ("crossings", crossings),
-                     ("mesh_model", mesh_model), ("solvers", solvers), ("end_to_end", end_to_end)):
+                     ("mesh_model", mesh_model), ("solvers", solvers), ("end_to_end", end_to_end),
+                     ("curves", curves)):
         step(name, fn)
     if write:
         cmd = "python -m benchmarks " + " ".join(argv if argv is not None else sys.argv[1:])

@@ -36,9 +36,10 @@ def test_quick_benchmarks_run_and_write_nothing():
         "Exact against thesis gradient",
         "Solvers",
         "End to end against Gmsh",
+        "Real curves against Gmsh",
     ):
         assert f"## {title}" in out, title
     # every table has a header row and at least one data row, and nothing failed
-    assert out.count("|---") >= 8
+    assert out.count("|---") >= 9
     assert "failed:" not in out
     assert _digest(watched) == before
