@@ -74,6 +74,7 @@ _OPTION_FLAGS = {
     "--absorbing-width": ("absorbing_width", "absorbing_width", float),
     "--across": ("across", "across", float),
     "--curve-tolerance": ("curve_tolerance", "tolerance", float),
+    "--follow": ("follow", "follow", str),
 }
 
 
@@ -190,6 +191,9 @@ def _add_option_args(run: argparse.ArgumentParser) -> None:
                      help=f"at most N stage-2 rounds (crossings, solve, flips) (default {d.stage2.max_rounds})")
     run.add_argument("--across", type=float, metavar="N",
                      help=f"elements across a gap where two curves come close, e.g. a pinch-out (default {d.curves.across:g}; 0: off)")
+    run.add_argument("--follow", choices=("refine", "smooth", "off"),
+                     help=f"curve features below the element size: refine the size until the edges follow them, "
+                     f"smooth the curves first (the thesis), or neither (default {d.curves.follow})")
     run.add_argument("--curve-tolerance", type=float, metavar="T",
                      help=f"the status is 'curves off' where a curve is farther than T scl from the edges (default {d.curves.tolerance:g})")
     run.add_argument("--allow-large", action="store_true",

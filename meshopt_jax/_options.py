@@ -217,6 +217,7 @@ class Stage2Options:
     max_rounds: int = 6
     round_max_steps: int | None = None
     ftol: float | None = None
+    precondition: bool = False
     f3_decrease: float = 0.999
     flip_trade: tuple[float, float, float] = (0.5, 0.8, 10.0)
 
@@ -346,7 +347,12 @@ class CurveOptions:
         follow: "refine": the size field is lowered where a curve bends or turns within an
             element, until edges between its key points can follow it within
             ``tolerance`` (``_features``; the smallest di/scl pays, never below
-            ``gap_floor``); "off": the velocity's size only.
+            ``gap_floor``); "smooth": the curves are smoothed first by a Gaussian of
+            ``smoothing`` scl (`_smoothing`; the thesis's way, figure 5-15), and the mesh
+            follows the smoothed curves (``MeshResult.curves``; ``quality_report`` against
+            your own curves gives the distance to them); "off": the velocity's size only.
+        smoothing: the Gaussian's standard deviation with ``follow="smooth"``, in scl
+            (the median along each curve); 1: the thesis's 40 m under 32-47 m elements.
         across: where two curves face each other closer than this many elements (a
             pinch-out, an interface near the boundary), the size field is lowered so that
             ``across`` layers of triangles fit between them (``_gaps.limit_gaps``); 0 turns
@@ -360,6 +366,7 @@ class CurveOptions:
     join_tolerance: float = 0.5
     tolerance: float = 0.1
     follow: str = "refine"
+    smoothing: float = 1.0
     across: float = 1.0
     gap_grade: float = 0.25
     gap_floor: float = 0.25
@@ -367,7 +374,8 @@ class CurveOptions:
     def __post_init__(self):
         _set(self, join_tolerance=_number(self.join_tolerance, "join_tolerance", high=10.0),
              tolerance=_number(self.tolerance, "tolerance", strict=True, high=10.0),
-             follow=_choice(self.follow, "follow", ("refine", "off")),
+             follow=_choice(self.follow, "follow", ("refine", "smooth", "off")),
+             smoothing=_number(self.smoothing, "smoothing", strict=True, high=10.0),
              across=_number(self.across, "across", high=10.0),
              gap_grade=_number(self.gap_grade, "gap_grade", low=1e-3, high=10.0),
              gap_floor=_number(self.gap_floor, "gap_floor", low=1e-3, high=1.0))

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from . import _stages as stages
-from ._curves import Curve
+from ._curves import Curve, domain_curve
 from ._errors import MeshoptError
 from ._features import feature_limits
 from ._gaps import gap_limits, lower_size
@@ -24,6 +24,7 @@ from ._problem import Problem, check_inputs, resolve_size, stage_reporter
 from ._records import SolveRecord
 from ._result import MeshResult
 from ._sizing import SizeField, VelocityModel, expected_triangles
+from ._smoothing import smooth_curves
 from ._stages import MIN_TRIANGLES
 from ._state import MeshState
 
@@ -37,7 +38,10 @@ def _options(options) -> Options:
 
 
 def _joined(curves: list[Curve], size: SizeField, options: Options, progress) -> tuple[list[Curve], tuple[Join, ...]]:
-    """The curves with their near ends joined (``options.curves``), reported once."""
+    """The curves smoothed (``follow="smooth"``) and their near ends joined
+    (``options.curves``), reported once."""
+    if options.curves.follow == "smooth":
+        curves = smooth_curves(curves, size, options.curves.smoothing)
     curves, joins = join_curves(curves, size, options.curves.join_tolerance)
     if joins:
         stage_reporter(progress)("joins", {"joins": len(joins), "text": "; ".join(map(str, joins))})
@@ -84,6 +88,7 @@ def optimize(
     domain, curves = check_inputs(model, curves)
     size = resolve_size(model, scaleref, size)
     curves, joins = _joined(curves, size, options, progress)
+    domain = domain_curve(curves)  # smoothed with the rest (follow="smooth")
     return _optimize(mesh, domain, curves, joins, size, fixed, options, progress)
 
 
@@ -132,6 +137,7 @@ def mesh_model(
     size = resolve_size(model, scaleref, size)
     _check_enough(size, domain)
     curves, joins = _joined(curves, size, options, progress)
+    domain = domain_curve(curves)  # smoothed with the rest (follow="smooth")
     target = _gapped(size, curves, options)
     t0 = time.perf_counter()
     mesh = initial_mesh(model, curves, size=target, options=options.initial, progress=progress)

@@ -521,8 +521,8 @@ def test_interfaces_from_velocity_flag(small_files, tmp_path):
 
 
 def test_across_and_curve_tolerance_flags_reach_the_options():
-    args = cli.build_parser().parse_args(["run", "--across", "2", "--curve-tolerance", "0.05"])
+    args = cli.build_parser().parse_args(["run", "--across", "2", "--curve-tolerance", "0.05", "--follow", "smooth"])
     opts = cli.options_from_args(args)
-    assert (opts.curves.across, opts.curves.tolerance) == (2.0, 0.05)
+    assert (opts.curves.across, opts.curves.tolerance, opts.curves.follow) == (2.0, 0.05, "smooth")
     with pytest.raises(MeshoptError, match="^--across"):
         cli.options_from_args(cli.build_parser().parse_args(["run", "--across", "-1"]))
