@@ -69,18 +69,31 @@ def _corner_mask(points: np.ndarray) -> np.ndarray:
     return mask
 
 
-def _at_key_points(points: np.ndarray, curves: Sequence[Curve]) -> np.ndarray:
+def _at_key_points(points: np.ndarray, curves: Sequence[Curve], size=None) -> np.ndarray:
     """The vertices that sit on a key point of the curves (a corner, an open curve's end,
     a junction), as ``initial_mesh`` with ``InitialMeshOptions(on_curves=True)`` places them
-    (host)."""
+    (host). With ``size``, only the crowded ones: key points closer than ``_CROWDED`` scl to
+    another (teeth, a fault's two bends), which the snap cannot all find again once they
+    drift, while a lone corner's vertex is better left free until the snap."""
     mask = np.zeros(len(points), bool)
-    keys = curves_mod.key_points(curves) if curves else np.zeros((0, 2))
+    keys = np.unique(curves_mod.key_points(curves), axis=0) if curves else np.zeros((0, 2))
     if len(keys):
         from scipy.spatial import cKDTree
 
-        d, k = cKDTree(points).query(keys)
-        mask[k[d <= 1e-9 * float(np.ptp(points, axis=0).max())]] = True
+        if size is not None and len(keys) > 1:
+            gap, _ = cKDTree(keys).query(keys, k=2)
+            keys = keys[gap[:, 1] < _CROWDED * size.sample(keys)]
+        if len(keys):
+            d, k = cKDTree(points).query(keys)
+            mask[k[d <= 1e-9 * float(np.ptp(points, axis=0).max())]] = True
     return mask
+
+
+# Key points nearer each other than this many scl are held from the start: on the sharp
+# zigzag (corners 33 m apart under 32-47 m elements) 41 of 204 drifted too far for the
+# snap, 0.36 scl off; holding every key point instead cost the small test problem's
+# lone bottom corner 0.11-0.13 scl (its side's chain then skipped a vertex).
+_CROWDED = 2.0
 
 
 def stage_reporter(progress) -> Callable[[str, dict], None]:
@@ -112,10 +125,8 @@ class Problem:
         n_triangles: the start's triangle count: every solve's triangle array is padded to
             it, so collapses never recompile.
         corners, key_fixed: ``(n,)`` the bounding-box corners (fixed in stage 2), and the
-            start's vertices on key points (corners, junctions, ends), held in every stage:
-            left free in stages 1 and 2, 41 of the sharp zigzag's 204 corners had drifted
-            too far for the snap to bring a vertex back (0.36 scl off, q min 0.52; held:
-            every corner a vertex, q min 0.68).
+            start's vertices on key points held in every stage: all of them without the
+            snap, the crowded ones with it (`_at_key_points`).
         report: ``report(stage, info)`` progress.
     """
 
@@ -166,7 +177,7 @@ class Problem:
             knots=(frozen_array(knots[0]), frozen_array(knots[1])),
             n_triangles=mesh.n_triangles,
             corners=frozen_array(_corner_mask(mesh.points)),
-            key_fixed=frozen_array(_at_key_points(mesh.points, curves)),
+            key_fixed=frozen_array(_at_key_points(mesh.points, curves) if not snap else _at_key_points(mesh.points, curves, size)),
             report=stage_reporter(progress),
         )
 

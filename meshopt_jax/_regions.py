@@ -19,7 +19,7 @@ from ._boundary import surface_line
 from ._conform import chain_edges
 from ._curves import Curve
 from ._errors import MeshoptError
-from ._mesh import Mesh
+from ._mesh import Mesh, radius_ratios_host
 
 __all__ = ["layers", "renumber_layers", "inside_domain", "absorbing_layer", "trim", "edges_in"]
 
@@ -127,7 +127,38 @@ def trim(mesh: Mesh, domain: Curve, width: float = 0.0) -> tuple[Mesh, np.ndarra
     vmap[used] = np.arange(len(used))
     vmap[more] = len(used) + np.arange(len(more))
     kept = np.concatenate([kept, extra])
-    return Mesh(mesh.points[np.concatenate([used, more])], vmap[mesh.triangles[kept]]), kept, vmap
+    cut = Mesh(mesh.points[np.concatenate([used, more])], vmap[mesh.triangles[kept]])
+    return (cut if len(extra) else onto_domain(cut, domain)), kept, vmap
+
+
+# boundary vertices outside the domain by at most this fraction of the median boundary
+# edge are put on it: a vertex the chains skipped ends up to 0.01 scl outside (0.40 m on
+# model2, seed 1); farther ones are left for the status to report
+_ONTO = 0.05
+
+
+def onto_domain(mesh: Mesh, domain: Curve) -> Mesh:
+    """``mesh`` with its boundary vertices that lie just outside the domain curve moved onto
+    it, each move kept only where no triangle of the vertex loses more than a tenth of its
+    radius ratio (host; the triangles are unchanged)."""
+    b = np.flatnonzero(mesh.boundary_vertices())
+    outside = b[~Path(domain.loop_points()).contains_points(mesh.points[b])]
+    if not len(outside):
+        return mesh
+    edges = mesh.boundary_edges()
+    p = mesh.points
+    scale = float(np.median(np.linalg.norm(p[edges[:, 0]] - p[edges[:, 1]], axis=1)))
+    proj = domain.project(p[outside])
+    near = (proj.distance > 0) & (proj.distance <= _ONTO * scale)
+    if not near.any():
+        return mesh
+    moved = p.copy()
+    moved[outside[near]] = proj.points[near]
+    before, after = radius_ratios_host(p, mesh.triangles), radius_ratios_host(moved, mesh.triangles)
+    worse = after < 0.9 * before  # (m,)
+    undo = np.isin(outside[near], mesh.triangles[worse])
+    moved[outside[near][undo]] = p[outside[near][undo]]
+    return Mesh(moved, mesh.triangles)
 
 
 def edges_in(chains: dict[str, np.ndarray], vertex_map: np.ndarray) -> dict[str, np.ndarray]:

@@ -5,7 +5,8 @@ import pytest
 
 from meshopt_jax import _regions as regions
 from meshopt_jax._curves import Curve
-from meshopt_jax._mesh import signed_areas_host
+from meshopt_jax._mesh import Mesh, signed_areas_host
+from scipy.spatial import Delaunay
 
 from test_conform import _grid_mesh
 
@@ -65,3 +66,25 @@ def test_edges_in_renumbers_and_drops_edges_that_lost_a_vertex():
     out = regions.edges_in({"a": np.array([0, 1, 2, 3, 4])}, vmap)
     assert out["a"].dtype == np.int32
     np.testing.assert_array_equal(out["a"], [[0, 1], [1, 2]])
+
+
+def test_boundary_vertices_just_outside_the_domain_go_onto_it():
+    """onto_domain (issue 20: no output vertex outside the domain): a boundary vertex 0.2 m
+    outside a 10 m grid's side goes onto the side; one 3 m out (more than 5 % of an edge)
+    stays for the status to report; the triangles are the same."""
+    from meshopt_jax._regions import onto_domain
+
+    x, z = np.meshgrid(np.arange(0.0, 101.0, 10.0), np.arange(0.0, 101.0, 10.0))
+    pts = np.c_[x.ravel(), z.ravel()]
+    tri = Delaunay(pts).simplices
+    box = Curve([[0, 0], [100, 0], [100, 100], [0, 100]], closed=True, name="domain")
+    moved = pts.copy()
+    moved[5 * 11 + 0, 0] = -0.2  # (0, 50) pushed 0.2 m out of the left side
+    moved[7 * 11 + 10, 0] = 103.0  # (100, 70) pushed 3 m out of the right side
+    out = onto_domain(Mesh(moved, tri), box)
+    assert np.array_equal(out.triangles, Mesh(moved, tri).triangles)
+    assert out.points[55, 0] == 0.0 and out.points[55, 1] == 50.0
+    assert out.points[87, 0] == 103.0
+    keep = np.ones(len(pts), bool)
+    keep[[55, 87]] = False
+    assert np.array_equal(out.points[keep], moved[keep])
