@@ -186,3 +186,18 @@ def test_joining_changes_nothing_when_no_end_needs_it():
     b = mj.mesh_model(ex.model, ex.curves, scaleref=2 * ex.scaleref, options=options.replace(join_tolerance=0))
     assert a.joins == () and b.joins == ()
     assert np.array_equal(a.points, b.points) and np.array_equal(a.triangles, b.triangles)
+
+
+@pytest.mark.slow
+def test_no_vertex_outside_the_domain_at_full_size():
+    """model2 at its own size, seed 1: the case that once left a vertex 1.08 m (later 0.40 m)
+    outside near a corner, where the domain chain skipped it (issue 20). An end-to-end
+    regression check: the mechanism (`_regions.onto_domain`) has its own test in
+    test_regions, since whether this mesh needs it depends on the solver's path."""
+    ex = mj.examples.load("model2")
+    result = mj.mesh_model(ex.model, ex.curves, scaleref=ex.scaleref, options=mj.Options().replace(seed=1))
+    pts = result.points
+    outside = ~Path(ex.domain.loop_points()).contains_points(pts) & (ex.domain.project(pts).distance > 1e-6)
+    assert not outside.any(), pts[outside]
+    assert _single_triangle_corners_ok(result.mesh, ex.domain)
+    assert result.status == "ok"
