@@ -1,7 +1,7 @@
 """Pinch-outs and close curves (issue 20 item 3): a size limit across narrow gaps. Host NumPy.
 
 Where two curves (two interfaces, or an interface and the domain boundary) run closer
-than about two elements, no mesh of the velocity-driven size can have its edges on both:
+than about one layer of elements, no mesh of the velocity-driven size can have its edges on both:
 the triangles between them span the gap and the curves are missed by a good part of an
 element (the property test of issue 22 found 0.3-0.6 scl). The limit here lowers the
 target inscribed diameter to ``gap / (1.5 * across)``, so that ``across`` layers of
@@ -28,12 +28,13 @@ from ._errors import MeshoptError
 from ._sizing import SizeField, limit_gradation
 
 # p -> q within 60 degrees of p's normal: |cos(angle to the tangent)| < 0.5. A junction at
-# 30 degrees or wider is a corner the optimiser shapes well (q >= 0.6 at its apex); a
-# narrower wedge is a pinch-out.
+# 30 degrees or wider counts as a corner (a horizon ending on a side); a narrower wedge as
+# a pinch-out (a 9.5-degree wedge: q min 0.42 without the limit, 0.72 with it).
 _FACING = 0.5
 # nearest segment midpoints tried per sample (see _nearest_on): against a straight curve at
 # gap g the rivals of the nearest segment have midpoints within sqrt(g s) along it, about
-# 7 of them at the widest gap that is limited (3 scl = 12 samples); 16 leaves a margin
+# 5 of them at the widest gap that is limited (1.5 across scl = 6 samples at across 1);
+# 16 leaves a margin up to across 4
 _NEAREST = 16
 
 
@@ -81,7 +82,7 @@ def curve_gaps(
     """Sample points p on the curves where another curve faces them, the nearest points q
     on it, and the gap |q - p| (metres).
 
-    For each sample p (the segment midpoints of each curve resampled every ``spacing``
+    For each sample p (the segment midpoints of each curve cut every ``spacing``
     metres) the nearest point q on any *other* curve; kept where p -> q is within 60 degrees
     of the normal at p.
     """
