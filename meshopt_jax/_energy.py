@@ -47,8 +47,9 @@ class EnergyModes:
 def positions(y, frame):
     """Scaled vertex positions ``(n, 2)`` from the variables ``y = (xy (n, 2), s (k,))`` (traced).
 
-    ``frame = (y_start (n, 2), fixed (n,), slide, vscale (n,))``. Free vertices are
-    ``xy * vscale`` (the diagonal preconditioner); fixed vertices keep their start
+    ``frame = (y_start (n, 2), fixed (n,), slide, vscale (n,) or (n, 2, 2))``. Free vertices
+    are ``xy * vscale`` (the diagonal preconditioner) or ``vscale @ xy`` (the per-vertex
+    Hessian-block one, `_preconditioner`); fixed vertices keep their start
     position (the thesis's mask on the gradient, 5-3); sliding vertices sit on the curve
     polylines at arc length s. Every stage uses this one form (padding entries of s point
     past the last vertex and are dropped), so one compiled solve serves stage 1, stage 2
@@ -56,7 +57,9 @@ def positions(y, frame):
     """
     y_start, fixed, slide, vscale = frame
     xy, s = y
-    points = jnp.where(fixed[:, None], y_start, xy * vscale[:, None])
+    # vscale (n,): the size scaling; (n, 2, 2): per-vertex maps (_preconditioner), static shape.
+    free = xy * vscale[:, None] if vscale.ndim == 1 else jnp.einsum("nij,nj->ni", vscale, xy)
+    points = jnp.where(fixed[:, None], y_start, free)
     s = jnp.clip(s, slide["lo"], slide["hi"])
     on_curve = jnp.stack(
         [jnp.interp(s, slide["knots"], slide["knot_xy"][:, 0]), jnp.interp(s, slide["knots"], slide["knot_xy"][:, 1])],

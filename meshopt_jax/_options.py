@@ -207,6 +207,15 @@ class Stage2Options:
             most theirs: a smaller one reuses the compiled solve). Measured on the built-in
             models: 100 or 50 save 3-55 % of the steps but cost the fit (model2 0.062 scl
             at 100) or the smallest di/scl (model1 0.580 at 50), so the default keeps 200.
+            Re-measured (issue 18) over seeds 0-3 of model1, model2, zigzag_smooth: 100
+            saves 9-31 % of a run's steps, but 3 of the 12 runs lost the smallest di/scl
+            (0.34-0.42 against 0.55-0.71) and model1 seed 0 its domain (0.16 scl off).
+        precondition: round 0's solve in per-vertex 2x2 Hessian-block variables
+            (`_preconditioner`) instead of the size scaling. It minimises far faster
+            (model2: energy 0.713 after 10 steps, 0.750 unpreconditioned after 200) but
+            the final meshes are worse at 100 steps (model2's smallest di/scl 0.34-0.36 on
+            3 of 4 seeds, against 0.55-0.71), and later rounds, which start from a large f3,
+            stall with it (15 accepted steps of 200); so it is off.
         f3_decrease: a round whose f3 is not below this fraction of the last one's ends it.
         flip_trade: the valence flips' (q floor, kept fraction of q, q weight): a flip may
             leave the pair's worse q no lower than max(floor, kept * q), and a gain of
@@ -216,7 +225,6 @@ class Stage2Options:
 
     max_rounds: int = 6
     round_max_steps: int | None = None
-    ftol: float | None = None
     precondition: bool = False
     f3_decrease: float = 0.999
     flip_trade: tuple[float, float, float] = (0.5, 0.8, 10.0)
@@ -225,8 +233,7 @@ class Stage2Options:
         _set(self, max_rounds=_integer(self.max_rounds, "max_rounds", low=1))
         if self.round_max_steps is not None:
             _set(self, round_max_steps=_integer(self.round_max_steps, "round_max_steps", low=1))
-        if self.ftol is not None:
-            _set(self, ftol=_number(self.ftol, "ftol", high=1.0))
+        _set(self, precondition=_flag(self.precondition, "precondition"))
         _set(self, f3_decrease=_number(self.f3_decrease, "f3_decrease", strict=True, high=1.0))
         _set(self, flip_trade=_trade(self.flip_trade, "flip_trade"))
 

@@ -109,7 +109,7 @@ class _Traces:
 _TRACING: contextvars.ContextVar[_Traces | None] = contextvars.ContextVar("meshopt_jax_tracing", default=None)
 
 
-def _loop_body(solver, fn, args, window: int, ftol: float):
+def _loop_body(solver, fn, args, window: int, ftol):
     """One optimiser step, the accepted point's energies written to the buffer, and the
     stop tests (traced)."""
 
@@ -150,11 +150,11 @@ def _compiled_solve(parts: EnergyParts, options: SolverOptions):
         return y0, state, values, zero, zero, zero, optx.RESULTS.successful
 
     @eqx.filter_jit
-    def advance(carry, args, until):
+    def advance(carry, args, until, ftol):
         traces = _TRACING.get()
         if traces is not None:
             traces.count += 1
-        body = _loop_body(solver, fn, args, options.window, options.ftol)
+        body = _loop_body(solver, fn, args, options.window, ftol)
         # The solver's state holds non-array leaves (jaxprs of its operators): loop over the
         # arrays only, as optimistix's own iterative_solve does.
         dynamic, static = eqx.partition(carry, eqx.is_array)
@@ -173,13 +173,13 @@ def clear_caches() -> None:
     _compiled_solve.cache_clear()
 
 
-def _run(start, advance, y, args, cap: int, progress, every: int, done: int):
+def _run(start, advance, y, args, cap: int, progress, every: int, done: int, ftol):
     """One optimistix run from y: chunks of ``every`` steps between progress reports."""
     carry = start(y, args)
     chunk = every if progress is not None else cap
     k = 0
     while True:
-        carry = advance(carry, args, jnp.asarray(min(k + chunk, cap), jnp.int32))
+        carry = advance(carry, args, jnp.asarray(min(k + chunk, cap), jnp.int32), ftol)
         k, stop = int(carry[4]), int(carry[5])
         if progress is not None:
             progress(done + k, float(carry[2][max(int(carry[3]) - 1, 0), 0]))
@@ -196,6 +196,7 @@ def solve(
     every: int = 50,
     restarts: int = 0,
     budget: int | None = None,
+    ftol: float | None = None,
 ) -> SolveOutcome:
     """Minimise ``parts(y, energy_args)[0]`` from ``y0`` (host driver).
 
@@ -213,17 +214,21 @@ def solve(
     also gives far from a minimum: with ``restarts=k`` a run that stops so within the
     budget is run again from where it stopped, with a fresh history, at most k times; at
     a true minimum the rerun stops after a step or two. The outcome sums the runs.
+
+    ``ftol``: this solve's energy test (None: ``options.ftol``); like ``budget`` it is an
+    argument of the compiled loop, so a stage may set its own without a compilation.
     """
     check_solver_size(options, sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(y0)))
     start, advance = _compiled_solve(parts, options)
     cap = options.max_steps if budget is None else max(1, min(int(budget), options.max_steps))
+    f = jnp.asarray(options.ftol if ftol is None else float(ftol), jnp.float64)
     traces = _Traces()
     reset = _TRACING.set(traces)
     t0 = time.perf_counter()
     steps, y, values = 0, jax.tree_util.tree_map(jnp.asarray, y0), []
     try:
         for runs in range(1, restarts + 2):
-            carry, n, stop = _run(start, advance, y, energy_args, cap, progress, max(1, int(every)), steps)
+            carry, n, stop = _run(start, advance, y, energy_args, cap, progress, max(1, int(every)), steps, f)
             y, steps = carry[0], steps + n
             values.append(np.asarray(carry[2])[: int(carry[3])])
             result = "nonlinear_max_steps_reached" if stop == _RUNNING else _result_name(carry[6])

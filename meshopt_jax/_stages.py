@@ -55,7 +55,8 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
         if w3n is None:
             f3_start = fit.fit_energy_host(problem.to_solver(state.points), polys)
             w3n = fit.normalised_weight(w3, f3_start, opt.energy.w3_offset)  # eqs. 5-19, 5-20
-        state, record = inner_solve(problem, state, "stage2", rnd, (w1, w2, w3n), polys, budget=opt.stage2.round_max_steps)
+        state, record = inner_solve(problem, state, "stage2", rnd, (w1, w2, w3n), polys,
+                                    budget=opt.stage2.round_max_steps, precondition=opt.stage2.precondition and rnd == 0)
         records.append(record)
         f3_new = fit.fit_energy_host(problem.to_solver(state.points), polys)
         if not record.result.usable:

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _collapse as collapse, _conform as conform, _flips as flips, _regions as regions
+from . import _collapse as collapse, _conform as conform, _flips as flips, _preconditioner as precon, _regions as regions
 from ._energy import energy_parts, positions
 from ._mesh import radius_ratios_host, signed_areas_host
 from ._polygons import Polygons, bucket_size, curve_polygons
@@ -111,6 +111,17 @@ def _energy_args(problem: Problem, state: MeshState, frame, weights, polys, q_gu
     )
 
 
+def _block_frame(problem: Problem, state: MeshState, frame, y0, args):
+    """The frame with per-vertex 2x2 maps (``_preconditioner``) in place of the size
+    scaling, and the start's variables in them (host driver)."""
+    colours = precon.vertex_colours(state.triangles, len(state.points))
+    blocks = precon.hessian_blocks(energy_parts(problem.modes))(
+        jnp.asarray(y0[0]), jnp.asarray(y0[1]), args, jnp.asarray(colours), int(colours.max()) + 1)
+    m = precon.block_scaling(np.asarray(blocks), problem.vscale, ~state.fixed)  # (n, 2, 2)
+    xy0 = np.linalg.solve(m, np.asarray(frame[0])[:, :, None])[:, :, 0]  # (n, 2)
+    return (*frame[:3], jnp.asarray(m)), (xy0, y0[1])
+
+
 def _guard(problem: Problem, q_start: float, hold: float | None) -> float:
     """The solve's q guard (``EnergyOptions.q_guard``, ``guard_fraction``, ``guard_hold``):
     below half its worst start q; at least ``hold`` (the previous polish solve's) where the
@@ -133,10 +144,13 @@ def inner_solve(
     slide: dict | None = None,
     hold_guard: float | None = None,
     budget: int | None = None,
+    precondition: bool = False,
 ) -> tuple[MeshState, SolveRecord]:
     """One inner solve from ``state``: its ``fixed`` vertices held, ``slide``'s vertices on
     their curves, f1, f2 and the floor over ``state.inside`` (None: every triangle), the
-    weights (w1, w2, w3) of eq. 5-18a; ``budget`` steps at most (None: the solve options').
+    weights (w1, w2, w3) of eq. 5-18a; ``budget`` steps at most (None: the solve options');
+    ``precondition``: in per-vertex Hessian-block variables (``_block_frame``; their
+    (n, 2, 2) frame is a second compiled solve, so the default path stays as it was).
     Returns the new state and the solve's record."""
     y = problem.to_solver(state.points)
     arrays, s0, state = _slide_arrays(problem, state, slide)
@@ -147,6 +161,9 @@ def inner_solve(
     q_guard = _guard(problem, q_start, hold_guard)
     mask = None if state.inside is None else state.inside.astype(np.float64)
     args = _energy_args(problem, state, frame, weights, polys, q_guard, mask)
+    if precondition:
+        frame, y0 = _block_frame(problem, state, frame, y0, args)
+        args = (frame, *args[1:])
 
     def progress(evaluations, energy):
         problem.report(stage, {"round": rnd, "evaluations": evaluations, "energy": energy})

@@ -412,3 +412,19 @@ def test_a_result_with_too_few_triangles_is_not_reported_ok(random_mesh):
     assert _status([], mesh).startswith("degenerate:")
     big = random_mesh(100, seed=0)
     assert _status([], big) == "ok"
+
+
+def test_the_preconditioned_stage2_round_goes_further_in_the_same_steps(small_runs):
+    """Stage2Options.precondition: round 0 in per-vertex Hessian-block variables reaches a
+    lower energy than the size scaling in the same 30 steps, from the same start (stage 1 is
+    the same); the mesh stays valid."""
+    model, curves, size, start, _ = small_runs
+    runs = {
+        p: optimize(start, model, curves, size=size, options=Options().replace(round_max_steps=30, precondition=p))
+        for p in (False, True)
+    }
+    first = {p: next(h for h in r.records if h.stage == "stage2") for p, r in runs.items()}
+    np.testing.assert_allclose(first[True].values[0, 0], first[False].values[0, 0], rtol=1e-12)  # M^-1 then M
+    assert first[True].values[-1, 0] < first[False].values[-1, 0]
+    res = runs[True]
+    assert res.status == "ok" and (radius_ratios_host(res.points, res.triangles) > 0).all()

@@ -98,3 +98,98 @@ def test_the_compiled_solve_goes_into_the_persistent_cache(tmp_path):
     second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     # the second process compiled nothing new: the cache holds the same entries
     assert sorted(p.name for p in tmp_path.iterdir()) == entries, second.stderr[-2000:]
+
+
+def _offset_parts(y, args):
+    """The quadratic plus 1: its energy tends to 1, so the relative test can hold."""
+    e = 1.0 + 0.5 * jnp.sum(args * (y - 1.0) ** 2)
+    zero = jnp.zeros(())
+    return e, e, zero, zero
+
+
+def test_a_solve_s_own_ftol_overrides_the_options_without_a_compilation():
+    """``solve(ftol=)``: the energy test of this solve only, an argument of the compiled loop:
+    the same steps as the options' own ftol, from the loop compiled for another ftol."""
+    base = dict(atol=0.0, rtol=0.0, max_steps=300, window=5)
+    static = solve(_offset_parts, np.zeros(20), SCALES, SolverOptions(**base, ftol=1e-3))
+    off = SolverOptions(**base, ftol=0.0)
+    never = solve(_offset_parts, np.zeros(20), SCALES, off)
+    assert static.stopped_by == "energy" and static.steps < never.steps
+    given = solve(_offset_parts, np.zeros(20), SCALES, off, ftol=1e-3)
+    assert given.traces == 0 and given.stopped_by == "energy"
+    np.testing.assert_array_equal(given.values, static.values)
+
+
+def _energy_setup(mesh, weights=(1.0, 15.0, 0.0, 2.0)):
+    """parts, y = (xy, s) and args of the optimiser's energy on ``mesh`` (every vertex free)."""
+    from meshopt_jax._energy import EnergyModes, energy_parts
+    from test_optimize import _graded_field
+
+    size, scale, n = _graded_field(mesh), 7.0, mesh.n_points
+    grid, origin, spacing = size.jax_arrays()
+    slide = {k: jnp.zeros(0) for k in ("knots", "lo", "hi")}
+    slide.update(knots=jnp.asarray([0.0, 1.0]), knot_xy=jnp.zeros((2, 2)), index=jnp.zeros(0, int))
+    y0 = jnp.asarray(mesh.points / scale)
+    frame = (y0, jnp.zeros(n, bool), slide, jnp.ones(n))
+    w = jnp.asarray([*weights, 0.0])
+    args = (frame, jnp.asarray(mesh.triangles), jnp.ones(mesh.n_triangles), grid, origin, spacing,
+            jnp.asarray(scale), w, None)
+    parts = energy_parts(EnergyModes(gradient="exact", size_gradient="exact", with_fit=False))
+    return parts, (y0, jnp.zeros(0)), args
+
+
+def test_vertex_colours_never_repeat_within_a_triangle(random_mesh):
+    from meshopt_jax._preconditioner import vertex_colours
+
+    for seed in range(3):
+        mesh = random_mesh(400, seed=seed)
+        c = vertex_colours(mesh.triangles, mesh.n_points, seed=seed)
+        t = c[mesh.triangles]  # (m, 3)
+        assert (c >= 0).all()
+        assert (t[:, 0] != t[:, 1]).all() and (t[:, 1] != t[:, 2]).all() and (t[:, 0] != t[:, 2]).all()
+        valence = np.bincount(mesh.triangles.ravel(), minlength=mesh.n_points).max()
+        assert c.max() + 1 <= valence + 1
+
+
+def test_hessian_blocks_match_the_dense_hessian(random_mesh):
+    """The coloured probes give, per vertex, the sum of the dense Hessian's blocks over the
+    vertices of its colour (jax.hessian of the whole energy, independently); that is its
+    own diagonal block up to the root means' rank-one coupling, a few per cent here."""
+    import jax
+
+    from meshopt_jax._preconditioner import hessian_blocks, vertex_colours
+
+    mesh = random_mesh(120, seed=2)
+    parts, (xy, s), args = _energy_setup(mesh)
+    colours = vertex_colours(mesh.triangles, mesh.n_points)
+    got = np.asarray(hessian_blocks(parts)(xy, s, args, jnp.asarray(colours), int(colours.max()) + 1))
+    # reverse over reverse, as the probes: the energy has custom_vjp parts
+    h = np.asarray(jax.jacrev(jax.grad(lambda p: parts((p, s), args)[0]))(xy))  # (n, 2, n, 2)
+    same = colours[:, None] == colours[None, :]  # (n, n)
+    probed = np.einsum("uivj,uv->uij", h, same.astype(float))
+    np.testing.assert_allclose(got, probed, rtol=1e-8, atol=1e-10 * np.abs(h).max())
+    own = np.einsum("uiuj->uij", h)
+    assert np.abs(got - own).max() <= 0.1 * np.abs(own).max()
+
+
+def test_block_scaling_evens_out_the_vertices_curvature():
+    """M^T H M is the median curvature times I for every free vertex above the floor, the
+    size scaling where the block is flat or the vertex fixed."""
+    from meshopt_jax._preconditioner import block_scaling
+
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(50, 2, 2))
+    h = np.einsum("nij,nkj->nik", a, a) + 0.5 * np.eye(2) * rng.uniform(1, 100, (50, 1, 1))  # SPD, spread 100x
+    h[3] = 0.0  # flat: an unconnected vertex
+    vscale = rng.uniform(0.5, 2.0, 50)
+    free = np.ones(50, bool)
+    free[7] = False
+    b = h * vscale[:, None, None] ** 2  # the blocks in the size-scaled variables x / vscale
+    m = block_scaling(b, vscale, free)
+    lam = np.linalg.eigvalsh(b)
+    typical = np.median(np.delete(lam.mean(axis=1), 7))
+    mhm = np.einsum("nji,njk,nkl->nil", m, h, m)
+    ok = free & (lam.min(axis=1) >= 0.05 * typical)
+    np.testing.assert_allclose(mhm[ok], np.broadcast_to(typical * np.eye(2), mhm[ok].shape), rtol=1e-9, atol=1e-9 * typical)
+    np.testing.assert_allclose(m[7], vscale[7] * np.eye(2))
+    np.testing.assert_allclose(m[3], vscale[3] / np.sqrt(0.05) * np.eye(2))
