@@ -3,10 +3,10 @@
 model2 at a scaleref giving about ``--target`` triangles: ``mesh_model`` and
 ``relax_topology`` run once in a setup process that pickles them; then two fresh
 processes each load them and run ``relax`` once to compile and once to time: "forward"
-the solve alone (L-BFGS from the result, Newton steps, the final L-BFGS), "vjp" the
-same solve under ``jax.vjp`` with respect to the velocity model and then the pullback
-of one random cotangent (the implicit function theorem: one CG solve on Hessian-vector
-products). Peak memory is each process's high-water mark (VmHWM). Writes the
+the solve alone (Newton from the topology's minimiser), "vjp" the gradient with respect
+to the velocity grid of a scalar mesh-quality functional, the mean (1 - q)^2 over the
+trimmed mesh's triangles, by ``jax.vjp`` and its pullback (the implicit function
+theorem: one CG solve on Hessian-vector products). Peak memory is each process's high-water mark (VmHWM). Writes the
 "Differentiable relax" section of benchmarks/RESULTS.md.
 
     python -m benchmarks.bench_relax [--target 1e5] [--no-write]
@@ -60,15 +60,18 @@ def measure(mode: str, path: str) -> dict:
 
     s, result, topo = pickle.loads(Path(path).read_bytes())
     ex = mj.examples.load("model2")
+    from meshopt_jax._geometry import corners, radius_ratio
+
+    tri = jnp.asarray(result.triangles)
     f = lambda m: relax(result, m, ex.curves, scaleref=s, topology=topo)
-    u = jnp.asarray(np.random.default_rng(0).normal(size=result.points.shape))
+    quality = lambda m: jnp.mean(jnp.square(1.0 - radius_ratio(corners(f(m), tri))))
 
     def once():
         if mode == "forward":
             return jax.block_until_ready(f(ex.model)), 0.0
-        _, pull = jax.vjp(f, ex.model)
+        _, pull = jax.vjp(quality, ex.model)
         t = time.perf_counter()
-        g = jax.block_until_ready(pull(u))
+        g = jax.block_until_ready(pull(jnp.ones(())))
         return g, time.perf_counter() - t
 
     t0 = time.perf_counter()
@@ -93,11 +96,12 @@ def section(info: dict, fwd: dict, vjp: dict) -> str:
         f"`python -m benchmarks.bench_relax --target {info['target']:g}`; {machine()}.\n\n"
         f"model2 at scaleref {info['scaleref']:.2f} m: {info['triangles']} triangles after trimming "
         f"({info['untrimmed']} in the solve), {info['variables']} variables; mesh_model {info['mesh_model_s']:.0f} s, "
-        f"relax_topology {info['topology_s']:.0f} s. One VJP with respect to the velocity model (a random "
-        "cotangent on every vertex), each run in its own process.\n\n" + "\n".join(rows) + "\n\n"
+        f"relax_topology {info['topology_s']:.0f} s. One VJP with respect to the velocity model (a scalar "
+        "functional: mean (1 - q)^2), each run in its own process.\n\n" + "\n".join(rows) + "\n\n"
         f"One VJP (solve + pullback) costs {vjp['wall_s'] / fwd['wall_s']:.2f}x the forward solve in time "
         f"(the pullback alone {vjp['pull_s'] / fwd['wall_s']:.2f}x) and {vjp['maxrss_mb'] / fwd['maxrss_mb']:.2f}x "
-        "its peak memory."
+        f"its peak memory; against mesh_model, the VJP's timed call is {vjp['wall_s'] / info['mesh_model_s']:.2f}x, "
+        f"relax_topology {info['topology_s'] / info['mesh_model_s']:.2f}x."
     )
 
 

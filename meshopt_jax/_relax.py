@@ -2,15 +2,16 @@
 
 ``relax(result, model, curves, scaleref=...)`` re-solves the last polish solve (thesis
 eq. 5-18a with the chord f3 and the floor penalty, snapped vertices sliding along their
-curves, key points and box corners fixed) on the topology of a ``MeshResult`` and returns
-the minimiser p*(theta) as a JAX array. theta is the velocity grid (through scl, eq.
-5-1), the curves' points (through f3, eq. 5-15, the sliding parametrisation and the key
-points), scaleref and the weights. ``optx.minimise(..., adjoint=optx.ImplicitAdjoint())``
-gives dp*/dtheta = -H^-1 d2E/dp dtheta by the implicit function theorem, the linear solve
-by conjugate gradients on Hessian-vector products (lineax), never a dense Hessian.
+curves, key points and box corners fixed, the size field under the pipeline's gap limit)
+on the topology of a ``MeshResult`` and returns the minimiser p*(theta) as a JAX array.
+theta is the velocity grid (through scl, eq. 5-1), the curves' points (through f3, eq.
+5-15, the sliding segments and the key points), scaleref and the weights. The
+derivative is dp*/dtheta = -H^-1 d2E/dp dtheta by the implicit function theorem (a
+``jax.custom_jvp``; reverse mode transposes it), the linear solve by conjugate
+gradients on Hessian-vector products, never a dense Hessian.
 
-Host half here (NumPy: which vertex slides on which curve, which are fixed, the crossing
-polygons' discrete structure); the traced half in ``_relax_jax``.
+Host half here and in ``_relax_slide`` (which vertex slides on which curve segment, which
+are fixed, the crossing polygons' discrete structure); the traced half in ``_relax_jax``.
 """
 
 from __future__ import annotations
@@ -21,21 +22,21 @@ from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
-import lineax as lx
 import numpy as np
 import optimistix as optx
 from jaxtyping import Bool, Float, Int
 
-from . import _conform as conform, _regions as regions
-from ._curves import Curve, key_points
+from . import _regions as regions, _relax_slide as slide
+from ._curves import Curve
 from ._errors import MeshoptError
+from ._gaps import limit_gaps
 from ._options import Options
 from ._polygons import Polygons, curve_polygons
 from ._relax_jax import (
-    HESSIAN_TAGS, curve_knots, key_positions, newton_polish, relax_energy, relaxed_positions, scl_grid,
+    curve_knots, hessian_solve, key_positions, newton_solve, points_energy, relax_energy, relaxed_positions, scl_grid,
     vertex_gradient_norm,
 )
-from ._walker import NODE_VERTEX
+from ._sizing import size_field
 
 __all__ = ["RelaxTopology", "relax_topology", "relax"]
 
@@ -45,21 +46,27 @@ class RelaxTopology:
     """What ``relax`` holds fixed, from a ``MeshResult`` and the curves it was made with (host).
 
     Attributes:
-        points: ``(n, 2)`` the untrimmed mesh's vertices (metres), the last solve's mesh.
+        points: ``(n, 2)`` the untrimmed mesh's vertices (metres) at the minimiser of the
+            base inputs (``relax``'s warm start; fixed vertices as in the result).
         triangles, mask: ``(m, 3)`` its triangles; ``(m,)`` 1.0 inside the domain (the
             triangles f1, f2 and the floor count), 0.0 for the padding.
         trimmed: ``(n_trimmed,)`` the untrimmed index of each vertex of ``result.mesh``.
         free, vscale: ``(f,)`` the vertices free in the plane; their preconditioner (local
             edge length over the scale: the minimiser does not depend on it).
-        slide_index, slide_curve, slide_arc: ``(k,)`` the vertices sliding on a curve, its
-            index, their arc length along it (metres) at the result.
+        slide_index, slide_curve, slide_segment, slide_t, slide_pin: ``(k,)`` the vertices
+            sliding on a curve, its index, the knot segment each stays on (global knot
+            index of its start, ``curve_knots``), the fraction along it at the minimiser,
+            and whether it is pinned on a knot (the segment's start if t = 0, else its end).
         key_index, key_point, key_junction: ``(h,)`` the fixed vertices on key points,
             the curve point each follows (global index into the curves' points end to
             end, or -1); ``(h, 4)`` else the two segments it is the crossing of.
         polygons, node_a, node_b: the f3 polygons at the result (metres) and, per node,
             the global curve point its ``a`` / ``b`` coordinate is (-1: none).
         weights, q_guard: the last polish solve's (w1, w2, w3) and q guard.
+        size_cap, gap_floor: ``(nz, nx)`` the pipeline's gap limit on the size (metres,
+            inf where none; ``scl_grid``), held fixed; its floor (fraction of vp's size).
         closed, sizes: per curve, closed or not and its number of points.
+        rounds: the active-set rounds ``relax_topology`` took.
     """
 
     points: Float[np.ndarray, "n 2"]
@@ -71,7 +78,9 @@ class RelaxTopology:
     vscale: Float[np.ndarray, " f"]
     slide_index: Int[np.ndarray, " k"]
     slide_curve: Int[np.ndarray, " k"]
-    slide_arc: Float[np.ndarray, " k"]
+    slide_segment: Int[np.ndarray, " k"]
+    slide_t: Float[np.ndarray, " k"]
+    slide_pin: Bool[np.ndarray, " k"]
     key_index: Int[np.ndarray, " h"]
     key_point: Int[np.ndarray, " h"]
     key_junction: Int[np.ndarray, "h 4"]
@@ -80,8 +89,11 @@ class RelaxTopology:
     node_b: Int[np.ndarray, " s"]
     weights: tuple[float, float, float]
     q_guard: float
+    size_cap: Float[np.ndarray, "nz nx"]
+    gap_floor: float
     closed: tuple[bool, ...]
     sizes: tuple[int, ...]
+    rounds: int = 0
 
 
 def _last_polish(result) -> object:
@@ -90,80 +102,6 @@ def _last_polish(result) -> object:
     if not kept:
         raise MeshoptError("relax needs a result whose last solve slid the snapped vertices (PolishOptions(snap=True), curves given)")
     return kept[-1]
-
-
-def _sliding(mesh, curves: Sequence[Curve], tol: float):
-    """Per the pipeline's snap step and ``slide_parameters``: chain vertices on their curve
-    are snapped, those on a key point fixed, the others slide on the first curve whose
-    chain holds them. Returns ``(index, curve, arc, at_key)``."""
-    chains = conform.curve_chains(mesh, curves)
-    keys = key_points(curves)
-    n = mesh.n_points
-    at_key, taken = np.zeros(n, bool), np.zeros(n, bool)
-    index, which, arc = [], [], []
-    for k, c in enumerate(curves):
-        chain = np.unique(chains.get(c.label(k), np.zeros(0, np.int64)))
-        proj = c.project(mesh.points[chain])
-        on = chain[proj.distance <= tol]
-        near_key = np.min(np.linalg.norm(mesh.points[on][:, None] - keys[None], axis=2), axis=1, initial=np.inf) <= tol
-        at_key[on[near_key]] = True
-        mine = on[~near_key & ~taken[on] & ~at_key[on]]
-        taken[mine] = True
-        index.append(mine)
-        which.append(np.full(len(mine), k))
-        arc.append(proj.arc[np.isin(chain, mine)])
-    cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)
-    return cat(index, np.int64), cat(which, np.int64), cat(arc, float), at_key
-
-
-def _key_sources(points, key_index, curves: Sequence[Curve], tol: float):
-    """For each key vertex, the curve point it sits on (open curves first: their ends are
-    what one moves), else the two crossing segments ``(a, b, c, d)`` (global point indices)."""
-    offsets = np.cumsum([0] + [len(c.points) for c in curves])
-    point = np.full(len(key_index), -1)
-    junction = np.full((len(key_index), 4), -1)
-    order = sorted(range(len(curves)), key=lambda k: curves[k].closed)
-    for h, v in enumerate(key_index):
-        p = points[v]
-        for k in order:
-            d = np.linalg.norm(curves[k].points - p, axis=1)
-            if d.min() <= tol:
-                point[h] = offsets[k] + int(np.argmin(d))
-                break
-        else:
-            junction[h] = _junction(p, curves, offsets, tol)
-    return point, junction
-
-
-def _junction(p, curves: Sequence[Curve], offsets, tol: float) -> np.ndarray:
-    """The first pair of segments of two curves passing within ``tol`` of ``p`` (or -1s)."""
-    segs = []
-    for k, c in enumerate(curves):
-        n = len(c.points)
-        a = np.arange(n if c.closed else n - 1)
-        ab = c.segments()
-        t = np.clip(np.sum((p - ab[:, 0]) * (ab[:, 1] - ab[:, 0]), 1) / np.sum((ab[:, 1] - ab[:, 0]) ** 2, 1), 0, 1)
-        d = np.linalg.norm(ab[:, 0] + t[:, None] * (ab[:, 1] - ab[:, 0]) - p, axis=1)
-        for s in a[d <= tol][:1]:
-            segs.append((offsets[k] + s, offsets[k] + (s + 1) % n))
-    return np.array([*segs[0], *segs[1]]) if len(segs) >= 2 else np.full(4, -1)
-
-
-def _node_points(polys: Polygons, curves: Sequence[Curve]) -> tuple[np.ndarray, np.ndarray]:
-    """Per polygon node, the global curve point its fixed coordinates ``a`` and ``b`` are
-    (found by exact match within the node's own curve; -1 for mesh-vertex nodes)."""
-    offsets = np.cumsum([0] + [len(c.points) for c in curves])
-    lookup = [{tuple(q): offsets[k] + i for i, q in enumerate(c.points.tolist())} for k, c in enumerate(curves)]
-    kind, mask, poly = np.asarray(polys.kind), np.asarray(polys.mask), np.asarray(polys.poly)
-    owner = np.asarray(polys.curve)[poly]
-    node_a, node_b = np.full(len(kind), -1), np.full(len(kind), -1)
-    for s in np.flatnonzero(mask & (kind != NODE_VERTEX)):
-        table = lookup[owner[s]]
-        node_a[s] = table.get(tuple(np.asarray(polys.a)[s].tolist()), -1)
-        node_b[s] = table.get(tuple(np.asarray(polys.b)[s].tolist()), -1)
-        if node_a[s] < 0 or node_b[s] < 0:
-            raise RuntimeError(f"polygon node {s}: its coordinates are no point of curve {owner[s]}")
-    return node_a, node_b
 
 
 def _free_and_scale(mesh, mask, fixed, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -181,78 +119,95 @@ def _free_and_scale(mesh, mask, fixed, scale: float) -> tuple[np.ndarray, np.nda
     return free, total[free] / np.maximum(count[free], 1) / scale
 
 
-def relax_topology(result, model, curves: Sequence[Curve], *, scaleref, options: Options = Options()) -> RelaxTopology:
+def relax_topology(result, model, curves: Sequence[Curve], *, scaleref, options: Options = Options(),
+                   max_rounds: int = 12) -> RelaxTopology:
     """The discrete structure ``relax`` keeps, from a ``MeshResult`` of ``mesh_model`` /
     ``optimize`` and the inputs it was made with (host driver). Build it once at the
     unperturbed inputs and pass it to every ``relax`` call that should share it (finite
     differences, a transformed call whose curves are traced).
 
-    A sliding vertex whose minimum lies on a curve point (a kink of its arc-length path,
-    where the chord f3 often puts it) is stuck there: its position is not differentiable
-    in s, and for small changes of the inputs it stays on that point. Such vertices are
-    found by solving at the base inputs (rounds of solve and re-classify, until none
-    is left on a point) and then follow their curve point like the key points do.
+    Each sliding vertex stays on one segment of its curve polyline (the energy has a kink
+    at every curve point): rounds of (solve, ``_relax_slide.advance_segments``) move a
+    vertex pressing on its segment's end on to the next segment, or pin it on that curve
+    point (a kink minimum, where its position is not differentiable in s: it then follows
+    the point), until no vertex moves; the last round's minimiser is the warm start.
     """
-    topo = _structure(result, list(curves))
-    st = _static(topo, model, options, 1e-12, 20_000)
-    curve_points = tuple(jnp.asarray(c.points) for c in curves)
-    w = jnp.asarray(topo.weights)
-    for _ in range(6):
-        # The L-BFGS minimiser alone (no Newton, no adjoint: a cheaper compilation) is
-        # within ~1e-8 of an element, well inside the 1e-7 that marks a stuck vertex.
-        s = _first_solve(_arrays(topo), model.vp, curve_points, jnp.asarray(scaleref, jnp.float64), w, st)[1]
-        stuck, point = _on_knots(np.asarray(s), curves, topo.scale)
-        if not stuck.any():
+    curves = list(curves)
+    topo = _structure(result, curves, model, scaleref, options)
+    st = _static(topo, model, options, 1e-9, 20_000)
+    cps = tuple(jnp.asarray(c.points) for c in curves)
+    knots, knot_xy, _, _ = (np.asarray(a) for a in curve_knots(cps, topo.closed, topo.scale))
+    start, _ = slide.knot_layout(curves)
+    counts = np.asarray(topo.sizes) + np.asarray(topo.closed)
+    for rnd in range(1, max_rounds + 1):
+        y, points, grad_p = _base_solve(_arrays(topo), model.vp, cps, jnp.asarray(scaleref, jnp.float64),
+                                        jnp.asarray(topo.weights), st)
+        seg = topo.slide_segment
+        t_raw = (np.asarray(y[1]) - knots[seg]) / (knots[seg + 1] - knots[seg])
+        seg, t, stuck, moved = slide.advance_segments(np.where(topo.slide_pin, 0.5, t_raw), seg, topo.slide_curve,
+                                                      np.asarray(grad_p), knot_xy, start, counts, topo.closed)
+        pin = topo.slide_pin | (stuck >= 0)
+        t = np.where(topo.slide_pin, topo.slide_t, np.where(stuck >= 0, (stuck > seg).astype(float), t))
+        topo = dataclasses.replace(topo, points=np.asarray(points) * topo.scale, slide_segment=seg, slide_t=t,
+                                   slide_pin=pin, rounds=rnd)
+        if moved == 0 and not (stuck >= 0).any():
             break
-        k = np.flatnonzero(stuck)
-        keep = ~stuck
-        topo = dataclasses.replace(
-            topo, slide_index=topo.slide_index[keep], slide_curve=topo.slide_curve[keep], slide_arc=topo.slide_arc[keep],
-            key_index=np.r_[topo.key_index, topo.slide_index[k]], key_point=np.r_[topo.key_point, point[k]],
-            key_junction=np.vstack([topo.key_junction, np.full((len(k), 4), -1)]),
-        )
     return topo
 
 
-def _on_knots(s: Float[np.ndarray, " k"], curves: Sequence[Curve], scale: float, tol: float = 1e-7):
-    """Which arc lengths s (solver units) sit on a knot (within ``tol`` of a median
-    element), and the global curve point of that knot (host)."""
-    knots, _, _, _ = curve_knots(tuple(jnp.asarray(c.points) for c in curves), tuple(c.closed for c in curves), scale)
-    knots = np.asarray(knots)
-    offsets = np.cumsum([0] + [len(c.points) for c in curves])
-    point = np.concatenate([offsets[k] + np.arange(len(c.points) + c.closed) % len(c.points) for k, c in enumerate(curves)])
-    j = np.clip(np.searchsorted(knots, s), 1, len(knots) - 1)
-    j = np.where(np.abs(knots[j - 1] - s) < np.abs(knots[j] - s), j - 1, j)
-    return np.abs(knots[j] - s) <= tol, point[j]
-
-
-def _structure(result, curves: list[Curve]) -> RelaxTopology:
-    """The topology before the stuck vertices are known (host)."""
+def _structure(result, curves: list[Curve], model, scaleref, options: Options) -> RelaxTopology:
+    """The topology at the result, before any vertex changes segment (host)."""
     domain = next((c for c in curves if c.closed), None)
     if domain is None:
         raise MeshoptError("no closed domain curve among the curves")
     record = _last_polish(result)
     mesh = result.untrimmed
     tol = 1e-9 * float(np.ptp(mesh.points, axis=0).max())
-    index, which, arc, at_key = _sliding(mesh, curves, tol)
-    mask = regions.inside_domain(mesh, domain).astype(np.float64)
-    fixed = _box_corners(mesh.points) | at_key
+    last = getattr(result, "last_solve", None)
+    if last is not None and len(last.fixed) == mesh.n_points:  # the pipeline's own assignment
+        index, which, at_key = np.asarray(last.slide_index), np.asarray(last.slide_curve), np.asarray(last.at_key)
+        arc = np.zeros(len(index))
+        for k in np.unique(which):
+            arc[which == k] = curves[k].project(mesh.points[index[which == k]]).arc
+        mask, fixed = np.asarray(last.inside, np.float64), np.array(last.fixed)
+    else:  # found again from the chains
+        index, which, arc, at_key = slide.sliding(mesh, curves, tol)
+        mask = regions.inside_domain(mesh, domain).astype(np.float64)
+        fixed = _box_corners(mesh.points) | at_key
     fixed[index] = True  # sliding: their own variable
     free, vscale = _free_and_scale(mesh, mask, fixed, result.scale)
     key_index = np.flatnonzero(at_key)
-    key_point, key_junction = _key_sources(mesh.points, key_index, curves, tol)
+    key_point, key_junction = slide.key_sources(mesh.points, key_index, curves, tol)
     polys = curve_polygons(mesh, curves)
-    node_a, node_b = _node_points(polys, curves)
+    node_a, node_b = slide.node_points(polys, curves)
     _, _, vertex_map = regions.trim(mesh, domain)
     trimmed = np.argsort(np.where(vertex_map >= 0, vertex_map, np.iinfo(np.int64).max))[: int((vertex_map >= 0).sum())]
+    closed, sizes = tuple(c.closed for c in curves), tuple(len(c.points) for c in curves)
+    knots, _, offset, _ = (np.asarray(a) for a in curve_knots(tuple(jnp.asarray(c.points) for c in curves), closed,
+                                                               float(result.scale)))
+    start, _ = slide.knot_layout(curves)
+    seg, t = slide.segment_of(offset[which] + arc / result.scale, which, knots, start, np.add(sizes, closed))
+    cap, floor = _gap_cap(model, curves, scaleref, options)
+    if last is not None and last.size_cap is not None and last.size_cap.shape == cap.shape:
+        cap = np.asarray(last.size_cap)  # the pipeline's own lowered size
     return RelaxTopology(
         points=mesh.points, triangles=np.asarray(mesh.triangles), mask=mask, trimmed=trimmed, scale=float(result.scale),
-        free=free, vscale=vscale, slide_index=index, slide_curve=which, slide_arc=arc,
-        key_index=key_index, key_point=key_point, key_junction=key_junction,
+        free=free, vscale=vscale, slide_index=index, slide_curve=which, slide_segment=seg, slide_t=t,
+        slide_pin=np.zeros(len(index), bool), key_index=key_index, key_point=key_point, key_junction=key_junction,
         polygons=polys, node_a=node_a, node_b=node_b, weights=tuple(record.weights),
-        q_guard=float(record.q_guard),
-        closed=tuple(c.closed for c in curves), sizes=tuple(len(c.points) for c in curves),
+        q_guard=float(record.q_guard), size_cap=cap, gap_floor=floor, closed=closed, sizes=sizes,
     )
+
+
+def _gap_cap(model, curves: list[Curve], scaleref, options: Options) -> tuple[np.ndarray, float]:
+    """The pipeline's size lowering across narrow gaps (``mesh_model``'s ``limit_gaps`` on
+    eq. 5-1's field) as a cap on scl, inf where it lowers nothing (host): for a result
+    without ``last_solve`` (which carries the lowering the solve used, curve features too)."""
+    c = options.curves
+    size = size_field(model, scaleref=float(scaleref))
+    lowered = limit_gaps(size, curves, across=c.across, grade=c.gap_grade, floor=c.gap_floor)
+    low = np.asarray(lowered.values) < np.asarray(size.values)
+    return np.where(low, np.asarray(lowered.values), np.inf), float(c.gap_floor)
 
 
 def _box_corners(points: Float[np.ndarray, "n 2"]) -> Bool[np.ndarray, " n"]:
@@ -279,17 +234,19 @@ class _Static:
     origin: tuple[float, float]
     spacing: tuple[float, float]
     floor: tuple[float, float, float]  # (weight, q, di / scl)
-    rtol: float
-    atol: float
-    max_steps: int
+    gap_floor: float
+    tol: float  # Newton stops at max |dE/dy| <= tol / (counted triangles)
+    max_steps: int  # relax_topology's L-BFGS budget
     history: int
-    newton: int = 4
+    newton: int = 30
+    cg_rtol: float = 1e-10
+    cg_steps: int = 20_000
 
 
 def _arrays(topo: RelaxTopology) -> dict:
     """The topology's arrays, the jitted solve's non-differentiable inputs."""
-    names = ("points", "triangles", "mask", "free", "vscale", "slide_index", "slide_curve", "slide_arc",
-             "key_index", "key_point", "key_junction", "node_a", "node_b", "trimmed")
+    names = ("points", "triangles", "mask", "free", "vscale", "slide_index", "slide_curve", "slide_segment", "slide_t",
+             "slide_pin", "key_index", "key_point", "key_junction", "node_a", "node_b", "trimmed", "size_cap")
     out = {k: jnp.asarray(getattr(topo, k)) for k in names}
     out["polygons"] = jax.tree.map(jnp.asarray, topo.polygons)
     out["q_guard"] = jnp.asarray(topo.q_guard)
@@ -300,13 +257,16 @@ def _frame_and_polygons(t: dict, curve_points, st: _Static):
     """Everything that depends on the curves' points, in solver units (traced)."""
     scale = st.scale
     all_points = jnp.concatenate(curve_points) / scale  # (P, 2)
-    knots, knot_xy, offset, length = curve_knots(curve_points, st.closed, scale)
+    knots, knot_xy, _, _ = curve_knots(curve_points, st.closed, scale)
     base = t["points"] / scale
     key_xy = key_positions(all_points, t["key_point"], t["key_junction"], base[t["key_index"]])
-    lo = offset[t["slide_curve"]]
-    frame = (base, t["key_index"], key_xy, t["free"], t["vscale"], t["slide_index"], lo, lo + length[t["slide_curve"]],
-             knots, knot_xy)
-    s0 = jax.lax.stop_gradient(lo + t["slide_arc"] / scale)  # warm start at the result
+    seg = t["slide_segment"]
+    lo, hi = knots[seg], knots[seg + 1]
+    pin_xy = knot_xy[seg + (t["slide_t"] > 0.5).astype(seg.dtype)]
+    frame = (base, t["key_index"], key_xy, t["free"], t["vscale"], t["slide_index"], lo, hi, knot_xy[seg],
+             knot_xy[seg + 1], t["slide_pin"], pin_xy)
+    # warm start at the minimiser's place on its segment; a pinned s at the spring's rest
+    s0 = jax.lax.stop_gradient(jnp.where(t["slide_pin"], lo, lo + t["slide_t"] * (hi - lo)))
     y0 = (base[t["free"]] / t["vscale"][:, None], s0)
     p = t["polygons"]
     fixed = lambda idx, old: jnp.where((idx >= 0)[:, None], all_points[jnp.maximum(idx, 0)], old / scale)
@@ -317,49 +277,72 @@ def _frame_and_polygons(t: dict, curve_points, st: _Static):
 def _problem(t: dict, vp, curve_points, scaleref, weights, st: _Static):
     """The solve's start and energy arguments (traced)."""
     frame, polygons, y0 = _frame_and_polygons(t, curve_points, st)
-    size = (scl_grid(vp, scaleref), jnp.asarray(st.origin), jnp.asarray(st.spacing), st.scale, "exact", *st.floor[1:])
+    grid = scl_grid(vp, scaleref, t["size_cap"], st.gap_floor)
+    size = (grid, jnp.asarray(st.origin), jnp.asarray(st.spacing), st.scale, "exact", *st.floor[1:])
     w = jnp.stack([weights[0], weights[1], weights[2], jnp.asarray(st.floor[0], weights.dtype), t["q_guard"]])
     return y0, (frame, t["triangles"], t["mask"], size, polygons, w)
 
 
-def _solver(st: _Static):
-    return optx.LBFGS(rtol=st.rtol, atol=st.atol, history_length=st.history)
+def _newton(y, args, t: dict, st: _Static):
+    gtol = st.tol / jnp.sum(t["mask"])  # |dE/dy| of one vertex goes as 1 / m (f1, f2 are means)
+    return newton_solve(y, args, st.newton, gtol, st.cg_rtol, st.cg_steps)
 
 
 @functools.partial(jax.jit, static_argnames=("st",))
-def _first_solve(t: dict, vp, curve_points, scaleref, weights, st: _Static):
-    """L-BFGS from the result, not differentiated; ``(y, s)`` (traced)."""
+def _base_solve(t: dict, vp, curve_points, scaleref, weights, st: _Static):
+    """One round of ``relax_topology``: L-BFGS from the topology's points, then Newton
+    steps; ``(y, positions (n, 2) solver units, dE/dp (k, 2) at the sliding vertices)``."""
     y0, args = _problem(t, vp, curve_points, scaleref, weights, st)
-    return optx.minimise(relax_energy, _solver(st), y0, args, max_steps=st.max_steps, throw=False).value
+    solver = optx.LBFGS(rtol=1e-10, atol=1e-10, history_length=st.history)
+    y = optx.minimise(relax_energy, solver, y0, args, max_steps=st.max_steps, throw=False).value
+    y = _newton(y, args, t, st)[0]
+    points = relaxed_positions(y, args[0])
+    return y, points, jax.grad(points_energy)(points, args)[t["slide_index"]]
+
+
+@functools.lru_cache(maxsize=16)
+def _implicit(st: _Static):
+    """``root(y, inputs) = y`` with the implicit function theorem's derivative (traced):
+    y is the minimiser of ``relax_energy`` at ``inputs = (t, vp, curve_points, scaleref,
+    weights)``, so dy = -H^-1 (d2E / dy dinputs) dinputs, H^-1 by CG (``hessian_solve``,
+    transposable: reverse mode solves with H once more). Any tangent of y itself is
+    ignored (it comes from a search that is not differentiated)."""
+
+    @jax.custom_jvp
+    def root(y, inputs):
+        return y
+
+    @root.defjvp
+    def root_jvp(primals, tangents):
+        y, inputs = primals
+        _, rhs = jax.jvp(lambda inp: jax.grad(relax_energy)(y, _problem(*inp, st)[1]), (inputs,), (tangents[1],))
+        args = _problem(*inputs, st)[1]
+        return y, hessian_solve(y, args, jax.tree.map(jnp.negative, rhs), st.cg_rtol, st.cg_steps)
+
+    return root
 
 
 @functools.partial(jax.jit, static_argnames=("st",))
 def _relax_traced(t: dict, vp, curve_points, scaleref, weights, st: _Static):
-    """The last polish solve and its implicit derivative; positions in metres (traced)."""
+    """The minimiser near the topology's and its implicit derivative; positions in metres (traced)."""
     y0, args = _problem(t, vp, curve_points, scaleref, weights, st)
     frozen = jax.tree.map(lambda a: jax.lax.stop_gradient(a) if isinstance(a, jax.Array) else a, args)
-    # 1. L-BFGS from the result, then 2. Newton steps to the rounding level (neither is
-    # differentiated: the inputs are stopped), then 3. L-BFGS from there once more, whose
-    # ImplicitAdjoint gives the derivative at that minimiser: CG on Hessian-vector
-    # products (the Hessian at a minimum is symmetric positive definite, the fixed
-    # vertices being no variables), never a dense Hessian.
-    start = optx.minimise(relax_energy, _solver(st), y0, frozen, max_steps=st.max_steps, throw=False)
-    y1 = jax.lax.stop_gradient(newton_polish(start.value, frozen, st.newton))
-    n = y0[0].size + y0[1].size
-    adjoint = optx.ImplicitAdjoint(linear_solver=lx.CG(rtol=1e-10, atol=0.0, max_steps=20 * n))
-    sol = optx.minimise(relax_energy, _solver(st), y1, args, max_steps=st.max_steps, adjoint=adjoint, throw=False,
-                        tags=HESSIAN_TAGS)
-    points = relaxed_positions(sol.value, args[0]) * st.scale
-    stationary = jax.lax.stop_gradient(vertex_gradient_norm(sol.value, args))
-    steps = start.stats["num_steps"] + sol.stats["num_steps"]
-    return points[t["trimmed"]], stationary, steps, jax.lax.stop_gradient(sol.value[1])
+    # Newton from the topology's minimiser (the base inputs' one: near it for nearby
+    # inputs), not differentiated; then dy*/dtheta = -H^-1 d2E/dy dtheta (``_implicit``):
+    # H at a minimum is symmetric positive definite (the fixed vertices are no
+    # variables), and only Hessian-vector products are formed, never H.
+    y1, steps, cg = jax.lax.stop_gradient(_newton(y0, frozen, t, st))
+    root = _implicit(st)(y1, (t, vp, curve_points, scaleref, weights))
+    points = relaxed_positions(root, args[0]) * st.scale
+    stationary = jax.lax.stop_gradient(vertex_gradient_norm(root, args))
+    return points[t["trimmed"]], stationary, (steps, cg), jax.lax.stop_gradient(root[1])
 
 
 def _static(topo: RelaxTopology, model, options: Options, tol: float, max_steps: int) -> _Static:
     e = options.energy
     return _Static(topo.closed, topo.scale, tuple(model.origin), tuple(model.spacing),
-                   (float(e.floor_weight), float(e.floor_q), float(e.floor_di)), float(tol), float(tol), int(max_steps),
-                   int(options.solve.history_length))
+                   (float(e.floor_weight), float(e.floor_q), float(e.floor_di)), topo.gap_floor, float(tol),
+                   int(max_steps), int(options.solve.history_length))
 
 
 def relax(
@@ -371,8 +354,8 @@ def relax(
     options: Options = Options(),
     weights=None,
     topology: RelaxTopology | None = None,
-    tol: float = 1e-12,
-    max_steps: int = 20_000,
+    tol: float = 1e-9,
+    max_steps: int = 30,
     info: bool = False,
 ):
     """The mesh's vertices as a differentiable function of the model, the curves, scaleref
@@ -385,7 +368,7 @@ def relax(
     ``(n, 2)`` positions in metres of ``result.mesh``'s vertices; ``jax.jvp``, ``jax.vjp``,
     ``jax.grad`` and ``jax.jit`` work through it with respect to ``model`` (a pytree: its
     ``vp`` is the leaf), ``curves`` (their ``points``), ``scaleref`` and ``weights``, by
-    the implicit function theorem (``optx.ImplicitAdjoint``, CG on Hessian-vector products).
+    the implicit function theorem (``_implicit``: CG on Hessian-vector products).
 
     Args:
         result: a ``MeshResult`` made with polishing (the default ``snap=True``).
@@ -397,19 +380,22 @@ def relax(
         topology: from ``relax_topology(result, model, curves, scaleref=...)``; default
             built from the inputs given, which must then be concrete. Pass it whenever the curves differ from the
             result's (finite differences) or are traced.
-        tol: the L-BFGS rtol and atol (changes of the coordinates in median elements and
-            of the energy); 1e-12 makes finite differences of relax agree with its
-            derivative to about 1e-6.
-        info: also return ``(max |dE/dy|, steps, s)`` of the solve (s: the sliding
-            vertices' arc lengths, solver units).
+        tol: Newton (from the topology's minimiser) stops at max |dE/dy| <= tol / m,
+            m the counted triangles (a vertex's gradient goes as 1 / m); 1e-9 makes
+            finite differences of relax agree with its derivative to about 1e-6.
+        max_steps: at most this many Newton steps.
+        info: also return ``(max |dE/dy|, (Newton steps, CG iterations), s)`` of the
+            solve (s: the sliding vertices' arc lengths, solver units).
 
     Limits: the derivative is that of the relaxed vertices for the given topology.
     Triangles, the inside-domain mask, which vertex slides on which curve and the
     crossing polygons are fixed: flips, collapses and a new crossing structure are
     discrete and are not differentiated, and the perturbed mesh is not re-checked for
-    them (compare ``relax`` with a fresh ``mesh_model`` where a perturbation is large). The
-    size field is scl = scaleref vp / 1500 only (no hmin, hmax, grade or padding, as the
-    pipeline's ``scaleref=`` rule), and the gradients are the exact ones.
+    them (compare ``relax`` with a fresh ``mesh_model`` where a perturbation is large); a
+    sliding vertex stays on its curve segment, a pinned one on its curve point. The
+    size field is scl = scaleref vp / 1500 (no hmin, hmax, grade or padding, as the
+    pipeline's ``scaleref=`` rule) under the pipeline's gap limit, held at its base value
+    (``RelaxTopology.size_cap``), and the gradients are the exact ones.
     """
     e = options.energy
     if e.gradient != "exact" or e.size_gradient != "exact":
@@ -419,7 +405,7 @@ def relax(
         topology = relax_topology(result, model, curves, scaleref=scaleref, options=options)
     if tuple(c.closed for c in curves) != topology.closed or tuple(len(c.points) for c in curves) != topology.sizes:
         raise MeshoptError("the curves differ in number, closedness or point count from those of the topology")
-    st = _static(topology, model, options, tol, max_steps)
+    st = dataclasses.replace(_static(topology, model, options, tol, 0), newton=int(max_steps))
     w = jnp.asarray(topology.weights if weights is None else weights, dtype=jnp.float64)
     points, gnorm, steps, s = _relax_traced(_arrays(topology), model.vp, tuple(c.points for c in curves),
                                          jnp.asarray(scaleref, jnp.float64), w, st)

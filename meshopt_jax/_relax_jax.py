@@ -14,25 +14,26 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import lineax as lx
 from jaxtyping import Array, Float, Int
 
 from . import _energies as energies, _fit as fit, _geometry as geometry, _sizing as sizing
 from ._energy import floor_penalty
 
-__all__ = ["scl_grid", "curve_knots", "key_positions", "relaxed_positions", "relax_energy", "newton_polish",
-           "vertex_gradient_norm", "HESSIAN_TAGS"]
-
-#: The Hessian at a minimum, for lineax: symmetric positive (semi)definite, so CG applies.
-HESSIAN_TAGS = frozenset({lx.symmetric_tag, lx.positive_semidefinite_tag})
+__all__ = ["scl_grid", "curve_knots", "key_positions", "relaxed_positions", "points_energy", "relax_energy",
+           "newton_solve", "hessian_solve", "conjugate_gradient", "vertex_gradient_norm"]
 
 
-def scl_grid(vp: Float[Array, "nz nx"], scaleref: Float[Array, ""]) -> Float[Array, "nz nx"]:
+
+def scl_grid(
+    vp: Float[Array, "nz nx"], scaleref: Float[Array, ""], cap: Float[Array, "nz nx"], floor: float
+) -> Float[Array, "nz nx"]:
     """scl = scaleref * vp / 1500 (eq. 5-1), the rule ``size_field(model, scaleref=)``
-    applies when no hmin, hmax, grade or padding is given (what ``mesh_model`` and
-    ``optimize`` use with ``scaleref=``); outside the grid ``sample_scl`` takes the nearest
-    value, as ``SizeField.sample`` does."""
-    return scaleref * vp / 1500.0
+    applies when no hmin, hmax, grade or padding is given, then lowered across narrow gaps
+    as the pipeline's ``_gaps.limit_gaps`` does: to ``cap`` (inf where no gap; held fixed,
+    computed on the host at the base inputs), never below ``floor`` times the velocity's
+    size. Outside the grid ``sample_scl`` takes the nearest value, as ``SizeField.sample``."""
+    v = scaleref * vp / 1500.0
+    return jnp.maximum(floor * v, jnp.minimum(v, cap))
 
 
 def _loop(points: Float[Array, "k 2"], closed: bool) -> Float[Array, "l 2"]:
@@ -88,18 +89,30 @@ def relaxed_positions(y, frame) -> Float[Array, "n 2"]:
     Like ``_energy.positions`` (eq. 5-3's mask on the fixed vertices, arc-length sliding),
     but only the free vertices are variables: a fixed vertex's coordinates would be a flat
     direction of the energy, and the Hessian the implicit function theorem inverts must
-    not have one. ``frame = (base (n, 2), key_index (h,), key_xy (h, 2), free (f,),
-    vscale (f,), slide_index (k,), lo (k,), hi (k,), knots (K,), knot_xy (K, 2))``.
+    not have one. A sliding vertex stays on its own curve segment from ``a`` (at s = lo)
+    to ``b`` (at s = hi), s clipped to it (the energy is smooth there; one segment, so no
+    search of the knots as ``jnp.interp`` would compile); a pinned one sits on ``pin_xy``
+    whatever its s. ``frame = (base (n, 2), key_index (h,), key_xy (h, 2), free (f,),
+    vscale (f,), slide_index (k,), lo (k,), hi (k,), a (k, 2), b (k, 2), pin (k,), pin_xy (k, 2))``.
     """
-    base, key_index, key_xy, free, vscale, slide_index, lo, hi, knots, knot_xy = frame
+    base, key_index, key_xy, free, vscale, slide_index, lo, hi, a, b, pin, pin_xy = frame
     xy, s = y
     points = base.at[key_index].set(key_xy).at[free].set(xy * vscale[:, None])
-    s = jnp.clip(s, lo, hi)
-    on_curve = jnp.stack([jnp.interp(s, knots, knot_xy[:, 0]), jnp.interp(s, knots, knot_xy[:, 1])], axis=1)
-    return points.at[slide_index].set(on_curve)
+    u = (jnp.clip(s, lo, hi) - lo) / (hi - lo)  # (k,) the fraction along the segment
+    on_curve = a + u[:, None] * (b - a)
+    return points.at[slide_index].set(jnp.where(pin[:, None], pin_xy, on_curve))
 
 
 def relax_energy(y, args) -> Float[Array, ""]:
+    """``points_energy`` at the positions of the variables ``y`` (traced); a pinned
+    vertex's s (no longer moving it) held at its segment's start by a unit spring, so
+    that the Hessian has no flat direction."""
+    frame = args[0]
+    spring = 0.5 * jnp.sum(jnp.where(frame[10], jnp.square(y[1] - frame[6]), 0.0))
+    return points_energy(relaxed_positions(y, frame), args) + spring
+
+
+def points_energy(points: Float[Array, "n 2"], args) -> Float[Array, ""]:
     """w1 f1 + w2 f2 + w3 f3 + w_floor * floor penalty (eqs. 5-4, 5-6, 5-15, 5-18a), +inf
     where any triangle has q at or below the guard: the energy of the last polish solve.
 
@@ -108,9 +121,8 @@ def relax_energy(y, args) -> Float[Array, ""]:
     w3, w_floor, q_guard)``; a module-level function holding no arrays, as
     ``optx.ImplicitAdjoint`` needs (its inputs carry every array).
     """
-    frame, triangles, mask, size, polygons, weights = args
+    _, triangles, mask, size, polygons, weights = args
     grid, origin, spacing, scale, size_gradient, floor_q, floor_di = size
-    points = relaxed_positions(y, frame)
     c = geometry.corners(points, triangles)
     di, q = geometry.inscribed_diameter(c), geometry.radius_ratio(c)
     scl = sizing.sample_scl(grid, origin, spacing, geometry.centroids(c) * scale, size_gradient) / scale
@@ -130,26 +142,70 @@ def vertex_gradient_norm(y, args) -> Float[Array, ""]:
     return jnp.max(jnp.abs(jnp.concatenate([g[0].ravel(), g[1]])))
 
 
-def newton_polish(y, args, steps: int, cg_rtol: float = 1e-12):
-    """``steps`` Newton steps y <- y - H^-1 g, H^-1 g by CG on Hessian-vector products
-    (forward over reverse; H is never formed). Traced.
+def _dot(a, b) -> Float[Array, ""]:
+    return sum(jnp.vdot(u, v) for u, v in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
 
-    L-BFGS's line search compares energies, which float64 resolves to about 1e-16 of E,
-    so it stops some 1e-8 of an element from the minimum; finite differences of relax
-    would see that as noise. Newton's step uses only the gradient and, from there,
-    converges quadratically to the rounding level of the gradient.
+
+def conjugate_gradient(matvec, b, rtol: float, max_steps: int):
+    """CG for a symmetric positive definite ``matvec`` until |r| <= rtol |b| (2-norms over
+    the pytree; lineax's CG tests each component against its own |b_i| instead, which a
+    component with b_i = 0, a pinned s, ends at the first step). Returns ``(x, steps)``. Traced."""
+    tol2 = jnp.square(rtol) * _dot(b, b)
+    x = jax.tree.map(jnp.zeros_like, b)
+
+    def body(c):
+        x, r, p, rr, k = c
+        ap = matvec(p)
+        alpha = rr / _dot(p, ap)
+        x = jax.tree.map(lambda u, v: u + alpha * v, x, p)
+        r = jax.tree.map(lambda u, v: u - alpha * v, r, ap)
+        new = _dot(r, r)
+        p = jax.tree.map(lambda u, v: u + (new / rr) * v, r, p)
+        return x, r, p, new, k + 1
+
+    x, _, _, _, k = jax.lax.while_loop(lambda c: (c[3] > tol2) & (c[4] < max_steps), body, (x, b, b, _dot(b, b), 0))
+    return x, k
+
+
+def hessian_solve(y, args, b, rtol: float, max_steps: int):
+    """H^-1 b at y by CG on Hessian-vector products (forward over reverse), transposable
+    (``lax.custom_linear_solve``, H symmetric), so that reverse mode runs through it. Traced."""
+    grad = jax.grad(relax_energy)
+    hvp = lambda v: jax.jvp(lambda u: grad(u, args), (y,), (v,))[1]
+    return jax.lax.custom_linear_solve(hvp, b, lambda mv, r: conjugate_gradient(mv, r, rtol, max_steps)[0],
+                                       symmetric=True)
+
+
+def newton_solve(y, args, max_steps: int, gtol, cg_rtol: float = 1e-10, cg_steps: int = 20_000):
+    """Damped Newton from ``y`` until max |dE/dy| <= ``gtol`` or ``max_steps`` steps;
+    H^-1 g by CG on Hessian-vector products (H is never formed). Returns ``(y, steps,
+    CG iterations)``. Traced.
+
+    Each step halves its length (up to 12 times) until the energy falls; one that never
+    does ends the loop. L-BFGS's line search compares energies, which float64 resolves
+    to about 1e-16 of E, so it stops some 1e-8 of an element from the minimum; Newton
+    uses the gradient and converges quadratically to its rounding level.
     """
     grad = jax.grad(relax_energy)
+    gmax = lambda g: jnp.max(jnp.abs(jnp.concatenate([g[0].ravel(), g[1]])))
 
-    def step(_, y):
+    def step(carry):
+        y, k, cg, _ = carry
         g = grad(y, args)
         hvp = lambda v: jax.jvp(lambda u: grad(u, args), (y,), (v,))[1]
-        op = lx.FunctionLinearOperator(hvp, jax.eval_shape(lambda: y), tags=HESSIAN_TAGS)
-        n = sum(leaf.size for leaf in jax.tree.leaves(y))
-        d = lx.linear_solve(op, g, lx.CG(rtol=cg_rtol, atol=0.0, max_steps=4 * n), throw=False).value
-        new = jax.tree.map(lambda a, b: a - b, y, d)
-        # Keep the step only where it lowers |g| (it always should near a minimum).
-        better = vertex_gradient_norm(new, args) < vertex_gradient_norm(y, args)
-        return jax.tree.map(lambda a, b: jnp.where(better, a, b), new, y)
+        d, n_cg = conjugate_gradient(hvp, g, cg_rtol, cg_steps)
+        d = jax.tree.map(lambda a: jnp.where(jnp.all(jnp.isfinite(a)), a, 0.0), d)
+        e0 = relax_energy(y, args)
+        trial = lambda a: jax.tree.map(lambda u, v: u - a * v, y, d)
+        shorter = lambda c: (c[0] + 1, 0.5 * c[1])
+        n, a = jax.lax.while_loop(lambda c: (c[0] < 12) & ~(relax_energy(trial(c[1]), args) <= e0), shorter, (0, 1.0))
+        ok = n < 12
+        new = jax.tree.map(lambda u, v: jnp.where(ok, u, v), trial(a), y)
+        return new, k + 1, cg + n_cg, ok
 
-    return jax.lax.fori_loop(0, steps, step, y)
+    def more(carry):
+        y, k, _, ok = carry
+        return ok & (k < max_steps) & (gmax(grad(y, args)) > gtol)
+
+    y, k, cg, _ = jax.lax.while_loop(more, step, (y, 0, 0, jnp.asarray(True)))
+    return y, k, cg

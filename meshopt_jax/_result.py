@@ -10,7 +10,32 @@ from ._joins import Join
 from ._mesh import Mesh
 from ._records import SolveRecord
 
-__all__ = ["MeshResult"]
+__all__ = ["MeshResult", "LastSolve"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LastSolve:
+    """What the last polish solve held, on the untrimmed mesh (``relax`` takes its topology
+    from it instead of finding it again).
+
+    Attributes:
+        fixed: ``(n,)`` the vertices it held still (box corners, key points, collapsed ones).
+        at_key: ``(n,)`` the snapped vertices on a key point (corner, junction, curve end).
+        slide_index, slide_curve: ``(k,)`` the vertices sliding along a curve, and its index
+            in ``MeshResult.curves``.
+        inside: ``(m,)`` the triangles f1, f2 and the floor counted (inside the domain).
+        q_guard: its q guard.
+        size_cap: ``(nz, nx)`` where its size field lay below the velocity's (narrow
+            gaps, curve features), that size (metres); inf elsewhere.
+    """
+
+    fixed: np.ndarray
+    at_key: np.ndarray
+    slide_index: np.ndarray
+    slide_curve: np.ndarray
+    inside: np.ndarray
+    q_guard: float
+    size_cap: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -49,6 +74,7 @@ class MeshResult:
     fit_before_snap: float | None = None
     joins: tuple[Join, ...] = ()
     curves: tuple = ()
+    last_solve: LastSolve | None = None
 
     @property
     def points(self) -> np.ndarray:
