@@ -360,9 +360,10 @@ def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
     assert calls["polish"] == 1 and len(snaps) == 2
     assert snaps[1].reverted and not snaps[0].reverted
     assert min(snaps[1].total) >= min(snaps[0].total)
-    # The result is the first polish solve's mesh, trimmed: same triangle count and q.
-    kept = Mesh(snaps[0].points, snaps[0].triangles)
-    q_kept = radius_ratios_host(kept.points, kept.triangles)[regions.inside_domain(kept, curves[0])]
+    # The result is the first polish solve's mesh, trimmed (the trim also puts boundary
+    # vertices just outside the domain onto it): same triangle count and q.
+    kept, _, _ = regions.trim(Mesh(snaps[0].points, snaps[0].triangles), curves[0])
+    q_kept = radius_ratios_host(kept.points, kept.triangles)
     np.testing.assert_allclose(np.sort(radius_ratios_host(res.points, res.triangles)), np.sort(q_kept))
 
 
