@@ -47,7 +47,8 @@ def setup(target: float, path: str) -> dict:
     t2 = time.perf_counter()
     Path(path).write_bytes(pickle.dumps((s, result, topo)))
     return {"scaleref": s, "triangles": result.mesh.n_triangles, "untrimmed": result.untrimmed.n_triangles,
-            "variables": 2 * len(topo.free) + len(topo.slide_index), "mesh_model_s": t1 - t0, "topology_s": t2 - t1}
+            "variables": 2 * len(topo.free) + len(topo.slide_index), "mesh_model_s": t1 - t0, "topology_s": t2 - t1,
+            "rounds": [list(r) for r in topo.steps], "pinned": int(topo.slide_pin.sum()), "sliding": len(topo.slide_pin)}
 
 
 def measure(mode: str, path: str) -> dict:
@@ -96,7 +97,8 @@ def section(info: dict, fwd: dict, vjp: dict) -> str:
         f"`python -m benchmarks.bench_relax --target {info['target']:g}`; {machine()}.\n\n"
         f"model2 at scaleref {info['scaleref']:.2f} m: {info['triangles']} triangles after trimming "
         f"({info['untrimmed']} in the solve), {info['variables']} variables; mesh_model {info['mesh_model_s']:.0f} s, "
-        f"relax_topology {info['topology_s']:.0f} s. One VJP with respect to the velocity model (a scalar "
+        f"relax_topology {info['topology_s']:.0f} s (rounds of (L-BFGS steps, Newton steps, CG iterations): "
+        f"{info['rounds']}; {info['pinned']} of {info['sliding']} sliding vertices pinned on a curve point). One VJP with respect to the velocity model (a scalar "
         "functional: mean (1 - q)^2), each run in its own process.\n\n" + "\n".join(rows) + "\n\n"
         f"One VJP (solve + pullback) costs {vjp['wall_s'] / fwd['wall_s']:.2f}x the forward solve in time "
         f"(the pullback alone {vjp['pull_s'] / fwd['wall_s']:.2f}x) and {vjp['maxrss_mb'] / fwd['maxrss_mb']:.2f}x "

@@ -34,7 +34,6 @@ from ._options import Options
 from ._polygons import Polygons, curve_polygons
 from ._relax_jax import (
     curve_knots, hessian_solve, key_positions, newton_solve, points_energy, relax_energy, relaxed_positions, scl_grid,
-    vertex_gradient_norm,
 )
 from ._sizing import size_field
 
@@ -66,7 +65,8 @@ class RelaxTopology:
         size_cap, gap_floor: ``(nz, nx)`` the pipeline's gap limit on the size (metres,
             inf where none; ``scl_grid``), held fixed; its floor (fraction of vp's size).
         closed, sizes: per curve, closed or not and its number of points.
-        rounds: the active-set rounds ``relax_topology`` took.
+        rounds: the active-set rounds ``relax_topology`` took; ``steps``: per round, its
+            (L-BFGS steps, Newton steps, CG iterations).
     """
 
     points: Float[np.ndarray, "n 2"]
@@ -94,6 +94,7 @@ class RelaxTopology:
     closed: tuple[bool, ...]
     sizes: tuple[int, ...]
     rounds: int = 0
+    steps: tuple = ()
 
 
 def _last_polish(result) -> object:
@@ -140,7 +141,7 @@ def relax_topology(result, model, curves: Sequence[Curve], *, scaleref, options:
     start, _ = slide.knot_layout(curves)
     counts = np.asarray(topo.sizes) + np.asarray(topo.closed)
     for rnd in range(1, max_rounds + 1):
-        y, points, grad_p = _base_solve(_arrays(topo), model.vp, cps, jnp.asarray(scaleref, jnp.float64),
+        y, points, grad_p, counts_r = _base_solve(_arrays(topo), model.vp, cps, jnp.asarray(scaleref, jnp.float64),
                                         jnp.asarray(topo.weights), st)
         seg = topo.slide_segment
         t_raw = (np.asarray(y[1]) - knots[seg]) / (knots[seg + 1] - knots[seg])
@@ -149,7 +150,7 @@ def relax_topology(result, model, curves: Sequence[Curve], *, scaleref, options:
         pin = topo.slide_pin | (stuck >= 0)
         t = np.where(topo.slide_pin, topo.slide_t, np.where(stuck >= 0, (stuck > seg).astype(float), t))
         topo = dataclasses.replace(topo, points=np.asarray(points) * topo.scale, slide_segment=seg, slide_t=t,
-                                   slide_pin=pin, rounds=rnd)
+                                   slide_pin=pin, rounds=rnd, steps=(*topo.steps, tuple(int(c) for c in counts_r)))
         if moved == 0 and not (stuck >= 0).any():
             break
     return topo
@@ -291,13 +292,14 @@ def _newton(y, args, t: dict, st: _Static):
 @functools.partial(jax.jit, static_argnames=("st",))
 def _base_solve(t: dict, vp, curve_points, scaleref, weights, st: _Static):
     """One round of ``relax_topology``: L-BFGS from the topology's points, then Newton
-    steps; ``(y, positions (n, 2) solver units, dE/dp (k, 2) at the sliding vertices)``."""
+    steps; ``(y, positions (n, 2) solver units, dE/dp (k, 2) at the sliding vertices,
+    (L-BFGS steps, Newton steps, CG iterations))``."""
     y0, args = _problem(t, vp, curve_points, scaleref, weights, st)
     solver = optx.LBFGS(rtol=1e-10, atol=1e-10, history_length=st.history)
-    y = optx.minimise(relax_energy, solver, y0, args, max_steps=st.max_steps, throw=False).value
-    y = _newton(y, args, t, st)[0]
+    sol = optx.minimise(relax_energy, solver, y0, args, max_steps=st.max_steps, throw=False)
+    y, k, cg, _ = _newton(sol.value, args, t, st)
     points = relaxed_positions(y, args[0])
-    return y, points, jax.grad(points_energy)(points, args)[t["slide_index"]]
+    return y, points, jax.grad(points_energy)(points, args)[t["slide_index"]], (sol.stats["num_steps"], k, cg)
 
 
 @functools.lru_cache(maxsize=16)
@@ -331,10 +333,9 @@ def _relax_traced(t: dict, vp, curve_points, scaleref, weights, st: _Static):
     # inputs), not differentiated; then dy*/dtheta = -H^-1 d2E/dy dtheta (``_implicit``):
     # H at a minimum is symmetric positive definite (the fixed vertices are no
     # variables), and only Hessian-vector products are formed, never H.
-    y1, steps, cg = jax.lax.stop_gradient(_newton(y0, frozen, t, st))
+    y1, steps, cg, stationary = jax.lax.stop_gradient(_newton(y0, frozen, t, st))
     root = _implicit(st)(y1, (t, vp, curve_points, scaleref, weights))
     points = relaxed_positions(root, args[0]) * st.scale
-    stationary = jax.lax.stop_gradient(vertex_gradient_norm(root, args))
     return points[t["trimmed"]], stationary, (steps, cg), jax.lax.stop_gradient(root[1])
 
 

@@ -179,33 +179,38 @@ def hessian_solve(y, args, b, rtol: float, max_steps: int):
 def newton_solve(y, args, max_steps: int, gtol, cg_rtol: float = 1e-10, cg_steps: int = 20_000):
     """Damped Newton from ``y`` until max |dE/dy| <= ``gtol`` or ``max_steps`` steps;
     H^-1 g by CG on Hessian-vector products (H is never formed). Returns ``(y, steps,
-    CG iterations)``. Traced.
+    CG iterations, max |dE/dy|)`` (the last at the final y once converged). Traced.
 
     Each step halves its length (up to 12 times) until the energy falls; one that never
     does ends the loop. L-BFGS's line search compares energies, which float64 resolves
     to about 1e-16 of E, so it stops some 1e-8 of an element from the minimum; Newton
-    uses the gradient and converges quadratically to its rounding level.
+    uses the gradient and converges quadratically to its rounding level. The gradient,
+    the energy and the Hessian-vector product each appear once in the loop (XLA compiles
+    every copy: the compilation is most of a small problem's first call); a converged
+    step solves H d = 0, which CG does in no iteration.
     """
     grad = jax.grad(relax_energy)
-    gmax = lambda g: jnp.max(jnp.abs(jnp.concatenate([g[0].ravel(), g[1]])))
 
     def step(carry):
-        y, k, cg, _ = carry
+        y, e, k, cg, _, _ = carry
         g = grad(y, args)
+        gmax = jnp.max(jnp.abs(jnp.concatenate([g[0].ravel(), g[1]])))
+        done = gmax <= gtol
         hvp = lambda v: jax.jvp(lambda u: grad(u, args), (y,), (v,))[1]
-        d, n_cg = conjugate_gradient(hvp, g, cg_rtol, cg_steps)
+        d, n_cg = conjugate_gradient(hvp, jax.tree.map(lambda a: jnp.where(done, 0.0, a), g), cg_rtol, cg_steps)
         d = jax.tree.map(lambda a: jnp.where(jnp.all(jnp.isfinite(a)), a, 0.0), d)
-        e0 = relax_energy(y, args)
         trial = lambda a: jax.tree.map(lambda u, v: u - a * v, y, d)
-        shorter = lambda c: (c[0] + 1, 0.5 * c[1])
-        n, a = jax.lax.while_loop(lambda c: (c[0] < 12) & ~(relax_energy(trial(c[1]), args) <= e0), shorter, (0, 1.0))
-        ok = n < 12
+
+        def shorter(c):  # do-while: the first pass tries the full step
+            return c[0] + 1, 0.5 * c[1], relax_energy(trial(0.5 * c[1]), args)
+
+        n, a, e_new = jax.lax.while_loop(lambda c: (c[0] < 13) & ~(c[2] <= e), shorter, (0, 2.0, jnp.inf))
+        ok = e_new <= e
         new = jax.tree.map(lambda u, v: jnp.where(ok, u, v), trial(a), y)
-        return new, k + 1, cg + n_cg, ok
+        return new, jnp.where(ok, e_new, e), k + 1, cg + n_cg, ok & ~done, gmax
 
     def more(carry):
-        y, k, _, ok = carry
-        return ok & (k < max_steps) & (gmax(grad(y, args)) > gtol)
+        return carry[4] & (carry[2] < max_steps + 1)
 
-    y, k, cg, _ = jax.lax.while_loop(more, step, (y, 0, 0, jnp.asarray(True)))
-    return y, k, cg
+    y, _, k, cg, _, gmax = jax.lax.while_loop(more, step, (y, relax_energy(y, args), 0, 0, jnp.asarray(True), jnp.inf))
+    return y, jnp.maximum(k - 1, 0), cg, gmax

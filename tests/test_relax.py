@@ -1,12 +1,12 @@
 """relax (issue 19): the last polish solve as a differentiable JAX function.
 
 model2 at 3x its scaleref (185 triangles inside, ~5 s to mesh). The checks compare the
-derivatives (implicit function theorem, ``optx.ImplicitAdjoint``) with central finite
+derivatives (implicit function theorem, ``_relax._implicit``) with central finite
 differences of relax itself on the same topology. The inner solve is Newton from the
 topology's minimiser to |dE/dy| ~ 1e-14, so a finite difference is limited by its step,
 not by the solve: at the steps used here (1e-3 of a velocity bump
-of 300 m/s, 1 cm of a horizon, 1 cm of scaleref) the measured relative errors are
-2e-8 to 1e-6.
+of 300 m/s, 1 mm of a horizon, 0.1 mm of scaleref) the measured relative errors are
+about 1e-8 to 1e-6.
 """
 
 from __future__ import annotations
@@ -113,7 +113,10 @@ def test_curve_derivative_matches_finite_differences(case, shape):
     x = ex.curves[k].points[:, 0]
     dz = {"shift": np.ones_like(x), "tilt": (x - 2000.0) / 2000.0, "point": (np.arange(len(x)) == 100).astype(float)}[shape]
     _, jc = jax.jvp(lambda cs: _run(case, curves=cs), (list(ex.curves),), (_curve_tangent(ex.curves, k, dz),))
-    fd = _fd(lambda e: _run(case, curves=_moved(ex.curves, k, e * dz)), 1e-2)
+    # 1 mm: relax is only piecewise smooth in the curves (a sliding vertex crossing its
+    # segment's end); measured on the shift, 1 cm gave 7 % off at vertices sliding on the
+    # moved horizon, 1 mm 1e-6, 0.1 mm 8e-9
+    fd = _fd(lambda e: _run(case, curves=_moved(ex.curves, k, e * dz)), 1e-3)
     assert _rel(fd, jc) < 1e-4
     if shape == "shift":
         _check_shift(case, np.asarray(jc), k)
