@@ -61,7 +61,7 @@ def test_trim_keeps_the_layer_beside_and_below_the_domain():
 def layered():
     """The small problem meshed twice on the same padding: without and with a 60 m layer."""
     model, curves, scaleref = small_problem()
-    options = mj.Options().replace(max_steps=20, polish_rounds=1, padding=100.0)
+    options = mj.Options().replace(max_steps=60, polish_rounds=1, padding=100.0)
     plain = mj.mesh_model(model, curves, scaleref=2 * scaleref, options=options)
     with_layer = mj.mesh_model(model, curves, scaleref=2 * scaleref, options=options.replace(absorbing_width=60.0))
     return model, curves, plain, with_layer
@@ -94,7 +94,9 @@ def test_boundary_groups_bound_the_layer(layered):
     assert key(np.vstack(list(groups.values()))) == key(res.mesh.boundary_edges())
     p = res.mesh.points
     fs = p[groups["free_surface"]].reshape(-1, 2)
-    assert fs[:, 1].max() < 200.0  # the sea floor (z 120 .. 180) and the layer's top beside it
+    # the sea floor (z 120 .. 180) and the layer's top beside it, which follows the level
+    # z = 180 to within a triangle (scl 40 m there at twice the scaleref)
+    assert fs[:, 1].max() < 180.0 + 40.0
     assert fs[:, 0].min() < 0.0 and fs[:, 0].max() > 600.0
     ab = p[groups["absorbing"]].mean(axis=1)
     assert ab[:, 1].max() > 400.0 and ab[:, 0].min() < 0.0 and ab[:, 0].max() > 600.0
@@ -112,7 +114,7 @@ def test_cli_writes_the_layer_as_absorbing_layer(tmp_path, capsys):
     mj.write_curves(tmp_path / "curves.json", curves)
     out, data = tmp_path / "m.msh", tmp_path / "DATA"
     base = ["run", "--velocity", str(tmp_path / "vp.npy"), "--spacing", "10", "10", "--curves",
-            str(tmp_path / "curves.json"), "--scaleref", str(2 * scaleref), "--max-steps", "20", "-o", str(out), "-q"]
+            str(tmp_path / "curves.json"), "--scaleref", str(2 * scaleref), "--max-steps", "60", "-o", str(out), "-q"]
     argv = base + ["--absorbing-width", "60", "--specfem", str(data)]
     assert cli.main(argv) == 0
     m = meshio_read(str(out))
