@@ -340,10 +340,12 @@ def test_the_flip_repairs_give_the_mesh_that_qhull_everywhere_gives(monkeypatch)
     for name in ("repair", "remove_vertices"):
         real = getattr(initial, name)
         monkeypatch.setattr(initial, name, lambda *a, _f=real, _n=name: used.append(_n) or _f(*a))
-    fast = initial_mesh(ex.model, ex.curves, size=size)
+    # 50 + 15 steps: at the default 200 + 60 no side vertex is crowded by the last Delaunay
+    steps = InitialMeshOptions(iterations=50, delaunay_iterations=15)
+    fast = initial_mesh(ex.model, ex.curves, size=size, options=steps)
     assert {"repair", "remove_vertices"} <= set(used)  # both fast paths ran
     monkeypatch.setattr(initial, "repair", lambda *a, **k: None)
     monkeypatch.setattr(initial, "remove_vertices", lambda *a, **k: None)
-    slow = initial_mesh(ex.model, ex.curves, size=size)
+    slow = initial_mesh(ex.model, ex.curves, size=size, options=steps)
     np.testing.assert_allclose(fast.points, slow.points, rtol=0, atol=1e-6)
     np.testing.assert_array_equal(fast.triangles, slow.triangles)

@@ -45,11 +45,17 @@ def _graded_field(mesh):
     return sizing.SizeField(20.0 + 0.05 * X + 0.03 * Z, (xs[1] - xs[0], zs[1] - zs[0]), (xs[0], zs[0]))
 
 
+# The start these mechanism tests were written on: the thesis's (no curve vertices) with the
+# former 50 + 15 DistMesh steps. The default 200 + 60 gives this start a result whose
+# smallest di/scl is 0.465 (the threshold below is 0.5) and no boundary collapse to reuse.
+THESIS_START = InitialMeshOptions(on_curves=False, iterations=50, delaunay_iterations=15)
+
+
 @pytest.fixture(scope="module")
 def small_runs():
     model, curves, scaleref = small_problem()
     size = sizing.size_field(model, scaleref=scaleref)
-    start = initial_mesh(model, curves, size=size, options=InitialMeshOptions(on_curves=False))
+    start = initial_mesh(model, curves, size=size, options=THESIS_START)
     runs = {
         mode: optimize(start, model, curves, size=size, options=Options().replace(gradient=mode, keep_meshes=True))
         for mode in ("exact", "thesis")
@@ -329,7 +335,7 @@ def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
 
     model, curves, scaleref = small_problem()
     size = sizing.size_field(model, scaleref=scaleref)
-    start = initial_mesh(model, curves, size=size, options=InitialMeshOptions(on_curves=False))
+    start = initial_mesh(model, curves, size=size, options=THESIS_START)
     real = flips.flip_edges
     calls = {"polish": 0}
 
