@@ -87,6 +87,7 @@ def curve_gaps(
     of the normal at p.
     """
     pieces = _pieces(curves, spacing)
+    touch = 1e-9 * float(np.ptp(np.vstack([c.points for c in curves]), axis=0).max())
     out_p, out_q, out_g = [np.zeros((0, 2))], [np.zeros((0, 2))], [np.zeros(0)]
     for i, (a, b) in enumerate(pieces):
         others = [pc for j, pc in enumerate(pieces) if j != i]
@@ -95,7 +96,9 @@ def curve_gaps(
         p = 0.5 * (a + b)  # (k, 2)
         t = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-300)
         q, gap = _nearest_on(p, np.vstack([o[0] for o in others]), np.vstack([o[1] for o in others]))
-        facing = np.abs(np.sum((q - p) * t, axis=1)) < _FACING * np.maximum(gap, 1e-300)
+        # a zero gap is a junction (a horizon ending on the side), not a narrow gap: counted,
+        # it floored the size there (the small test model's smallest di/scl 0.163, not 0.770)
+        facing = (np.abs(np.sum((q - p) * t, axis=1)) < _FACING * gap) & (gap > touch)
         out_p.append(p[facing])
         out_q.append(q[facing])
         out_g.append(gap[facing])

@@ -155,3 +155,14 @@ def test_sharp_zigzag_is_followed_with_refine():
     assert rep["q"]["min"] >= 0.5
     off = mj.mesh_model(ex.model, ex.curves, scaleref=ex.scaleref, options=mj.Options().replace(follow="off"))
     assert off.status.startswith("curves off: domain")
+
+
+def test_a_junction_is_not_a_zero_gap():
+    """A horizon ending on the domain's side touches it: a junction, not a gap of 0 m
+    (counted, it floored the size there). The side's sample at the junction point itself
+    must not count, wherever the sampling puts one."""
+    box = mj.Curve([[0, 0], [600, 0], [600, 400], [0, 400]], closed=True, name="domain")
+    h = mj.Curve(np.c_[np.linspace(0, 600, 31), np.full(31, 260.0)], name="h")  # ends at (0, 260), (600, 260)
+    for spacing in (40.0, 8.0, 35.0):  # 40 and 8 put a side sample (a midpoint) exactly at z = 260
+        p, q, g = curve_gaps([box, h], spacing)
+        assert g.min() > 100.0, (spacing, g.min())
