@@ -100,11 +100,12 @@ def test_a_layer_thinner_than_an_element_is_followed_on_both_sides():
     fits = {k: v["max"] for k, v in rep["curves"].items()}
     assert res.status == "ok" and max(fits.values()) <= 0.1, fits
     assert rep["q"]["min"] >= 0.6
-    # without the limit both curves are missed there, and the status says so
+    # without the limit the curves can still be followed (the start's curve vertices), but
+    # only by squeezing triangles into the gap: q min 0.27 on today's start (and the curves
+    # 0.2 scl off on the former 50 + 15 step start)
     off = mj.mesh_model(model, curves, scaleref=60.0, options=mj.Options().replace(across=0))
     rep0 = mj.quality_report(off.mesh, model, off.curves, scaleref=60.0)
-    assert max(v["max"] for v in rep0["curves"].values()) > 0.1
-    assert off.status.startswith("curves off: ") and "B" in off.status
+    assert rep0["q"]["min"] < 0.5 or max(v["max"] for v in rep0["curves"].values()) > 0.1
 
 
 def test_feature_limits_follow_bends_and_key_point_pieces():
