@@ -224,10 +224,10 @@ def slide_parameters(
 
     The curves' polylines are laid end to end on one arc-length axis (``knots``,
     ``knot_xy``); vertex ``index[k]`` sits at ``s[k]`` and may move within ``[lo[k],
-    hi[k]]``, its own curve. A traced function maps s back to (x, z) by linear
+    hi[k]]``, its own curve ``curve[k]``. A traced function maps s back to (x, z) by linear
     interpolation, so the vertex stays exactly on the polyline while the optimiser moves it.
     """
-    knots, knot_xy, index, s, lo, hi = [], [], [], [], [], []
+    knots, knot_xy, index, s, lo, hi, which = [], [], [], [], [], [], []
     offset = 0.0
     taken = np.zeros(len(points), bool)
     for k, curve in enumerate(curves):
@@ -243,6 +243,7 @@ def slide_parameters(
             s.append(offset + sv)
             lo.append(np.full(len(mine), offset))
             hi.append(np.full(len(mine), offset + arc[-1]))
+            which.append(np.full(len(mine), k))
         offset += arc[-1] * 1.01 + 1.0  # a gap, so curves never share a knot value
     cat = lambda parts, dt=float: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)
     return {
@@ -252,4 +253,5 @@ def slide_parameters(
         "s": cat(s),
         "lo": cat(lo),
         "hi": cat(hi),
+        "curve": cat(which, np.int64),
     }

@@ -83,19 +83,19 @@ def _curve_limits(curve: Curve, size: SizeField, spacing: float, tolerance: floa
         want[fresh] = np.where(f < 1.0, f * scl[fresh], np.inf)
         settled |= ok
     want[~settled] = floor * scl[~settled]
-    return loop, np.minimum(want, _piece_limits(loop, flags) / np.sqrt(3.0))
+    return loop, np.minimum(want, _piece_limits(arc, flags) / np.sqrt(3.0))
 
 
-def _piece_limits(loop: Float[np.ndarray, "l 2"], flags: np.ndarray) -> np.ndarray:
+def _piece_limits(arc: Float[np.ndarray, " l"], flags: np.ndarray) -> np.ndarray:
     """(l,) the arc length of the piece between the key points around each sample (a key
     point: the shorter of its two pieces). An edge longer than that cannot have both key
-    points as vertices: the teeth of a sharp zigzag would be cut."""
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))]  # (l,)
+    points as vertices: the teeth of a sharp zigzag would be cut. ``arc``: the samples'
+    arc lengths."""
     keys = np.flatnonzero(flags)
     if len(keys) < 2:
-        return np.full(len(loop), np.inf)
+        return np.full(len(arc), np.inf)
     pieces = np.diff(arc[keys])  # (K-1,)
-    which = np.clip(np.searchsorted(keys, np.arange(len(loop)), side="right") - 1, 0, len(pieces) - 1)
+    which = np.clip(np.searchsorted(keys, np.arange(len(arc)), side="right") - 1, 0, len(pieces) - 1)
     out = pieces[which]
     at = keys[1:-1]
     out[at] = np.minimum(pieces[:-1], pieces[1:])

@@ -38,15 +38,23 @@ _FACING = 0.5
 _NEAREST = 16
 
 
-def subdivide(loop: Float[np.ndarray, "m 2"], spacing: float) -> Float[np.ndarray, "l 2"]:
-    """A path with every segment cut into pieces at most ``spacing`` long, its own points
-    (a curve's corners) all kept (host). Not `Curve.resample`: that validates the new
-    curve (an O(l^2) self-crossing test: 10 s at 1e5 triangles, ~100 s at 1e6)."""
+def split_segments(loop: Float[np.ndarray, "m 2"], n: np.ndarray):
+    """Each segment of the path ``loop`` cut into ``n[i]`` equal pieces (host): the points
+    ``(l, 2)`` (each segment's start and inner points; the path's last point left out), the
+    segment each lies on and its fraction along it."""
     a, b = loop[:-1], loop[1:]
-    n = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / spacing).astype(np.int64))
     seg = np.repeat(np.arange(len(a)), n)
     t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
-    return np.vstack([a[seg] + t[:, None] * (b - a)[seg], loop[-1:]])
+    return a[seg] + t[:, None] * (b - a)[seg], seg, t
+
+
+def subdivide(loop: Float[np.ndarray, "m 2"], spacing: float) -> Float[np.ndarray, "l 2"]:
+    """A path with every segment cut into pieces at most ``spacing`` long, its own points
+    (a curve's corners) all kept, its last point included (host). Not `Curve.resample`:
+    that validates the new curve (an O(l^2) self-crossing test: 10 s at 1e5 triangles,
+    ~100 s at 1e6)."""
+    n = np.maximum(1, np.ceil(np.linalg.norm(np.diff(loop, axis=0), axis=1) / spacing).astype(np.int64))
+    return np.vstack([split_segments(loop, n)[0], loop[-1:]])
 
 
 def _pieces(curves: Sequence[Curve], spacing: float):

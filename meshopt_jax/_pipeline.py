@@ -48,7 +48,7 @@ def _joined(curves: list[Curve], size: SizeField, options: Options, progress) ->
     return curves, joins
 
 
-def _gapped(size: SizeField, curves: list[Curve], options: Options) -> SizeField:
+def _target_size(size: SizeField, curves: list[Curve], options: Options) -> SizeField:
     """The size field lowered across narrow gaps between the (joined) curves (issue 20 item
     3) and, with ``follow="refine"``, where a curve bends or turns within an element (item 2)."""
     c = options.curves
@@ -96,7 +96,7 @@ def _optimize(mesh, domain, curves, joins, size, fixed, options, progress, targe
     """``optimize`` on curves already checked and joined; ``target``: ``size`` lowered across
     the gaps between them (computed here when not given)."""
     if target is None:
-        target = _gapped(size, curves, options)
+        target = _target_size(size, curves, options)
     if fixed is None:
         fixed = mesh.fixed if mesh.fixed is not None else mesh.boundary_vertices()
     if np.shape(fixed) != (mesh.n_points,):
@@ -138,7 +138,7 @@ def mesh_model(
     _check_enough(size, domain)
     curves, joins = _joined(curves, size, options, progress)
     domain = domain_curve(curves)  # smoothed with the rest (follow="smooth")
-    target = _gapped(size, curves, options)
+    target = _target_size(size, curves, options)
     t0 = time.perf_counter()
     mesh = initial_mesh(model, curves, size=target, options=options.initial, progress=progress)
     stage_reporter(progress)("initial", {"triangles": mesh.n_triangles, "time_s": time.perf_counter() - t0})

@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 from ._curves import Curve
 from ._errors import MeshoptError
 from ._mesh import Mesh
+from ._gaps import subdivide
 from ._operator import stable_time_step
 from ._sizing import SizeField, VelocityModel, size_field
 
@@ -149,20 +150,11 @@ def _inside_mesh(mesh: Mesh, points: np.ndarray) -> np.ndarray:
 
 def _subdivide(curve: Curve, spacing: float) -> np.ndarray:
     """The curve's vertices with each segment cut into ceil(length / spacing) equal pieces
-    (closing segment of a closed curve included, first point not repeated). Host.
-
-    Done here rather than with `Curve.resample`, whose new Curve re-checks a closed curve
-    for self-crossings in quadratic time.
-    """
+    (closing segment of a closed curve included, first point not repeated). Host."""
     if not (np.isfinite(spacing) and spacing > 0):
         raise MeshoptError(f"spacing must be a positive number of metres, got {spacing!r}")
-    loop = np.vstack([curve.points, curve.points[:1]]) if curve.closed else curve.points
-    a, b = loop[:-1], loop[1:]
-    n = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / spacing).astype(np.int64))
-    seg = np.repeat(np.arange(len(a)), n)
-    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
-    dense = a[seg] + t[:, None] * (b - a)[seg]
-    return dense if curve.closed else np.vstack([dense, loop[-1:]])
+    dense = subdivide(curve.loop_points(), spacing)
+    return dense[:-1] if curve.closed else dense
 
 
 def _default_spacing(curve: Curve, size: SizeField) -> float:

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ._curves import Curve
+from ._gaps import split_segments
 from ._sizing import SizeField
 
 
@@ -31,9 +32,7 @@ def smooth_curve(curve: Curve, length: float) -> Curve:
     if long.all() or len(seg) < 2:
         return curve
     n = np.where(long, 1, np.maximum(1, np.ceil(seg / (0.5 * length)).astype(np.int64)))
-    idx = np.repeat(np.arange(len(seg)), n)
-    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
-    dense = loop[idx] + t[:, None] * (loop[idx + 1] - loop[idx])  # each segment's points, its end left out
+    dense, idx, t = split_segments(loop, n)  # each segment's points, its end left out
     # a point stays if it starts a long segment or ends one (the next segment's first point)
     keep = long[idx] & (t == 0)
     keep |= (t == 0) & np.r_[long[-1] if curve.closed else False, long[:-1]][idx]

@@ -193,14 +193,11 @@ def _last_solve(problem: Problem, state: MeshState) -> LastSolve | None:
     if not (problem.curves and problem.options.polish.snap) or state.snapped is None or state.q_guard is None:
         return None
     slide = _slide(problem, state)
-    # each curve's stretch of the arc-length axis starts at its offset (slide_parameters' gaps)
-    offsets = np.cumsum([0.0] + [c.arc_lengths()[-1] * 1.01 + 1.0 for c in problem.scaled_curves])[:-1]
-    curve = np.searchsorted(offsets, slide["lo"] + 0.5, side="right") - 1
     inside = state.inside if state.inside is not None else regions.inside_domain(state.mesh, problem.domain)
     low, vel = np.asarray(problem.size.values), np.asarray(problem.velocity_size.values)
     cap = np.where(low < vel, low, np.inf) if low.shape == vel.shape else None
     return LastSolve(fixed=np.array(state.fixed), at_key=np.array(state.at_key), slide_index=slide["index"],
-                     slide_curve=curve.astype(np.int64), inside=np.array(inside, bool), q_guard=float(state.q_guard),
+                     slide_curve=slide["curve"], inside=np.array(inside, bool), q_guard=float(state.q_guard),
                      size_cap=cap)
 
 
