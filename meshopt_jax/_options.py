@@ -265,6 +265,7 @@ class PolishOptions:
             between its chain neighbours is at most this fraction of the chord (0.02 of a
             chord of two edges is about 0.07 scl, which the polish solve then shortens;
             0.03 took the built-in models' fit to 0.054 scl).
+        defect_rounds: after the flips of the first this many polish rounds, interior valence moves (`_topology`); 0: off.
     """
 
     snap: bool = True
@@ -275,13 +276,13 @@ class PolishOptions:
     collapse_min_quality: float = 0.7
     collapse_outside_quality: float = 0.2
     collapse_max_sag: float = 0.02
+    defect_rounds: int = 0
 
     def __post_init__(self):
         _set(self, snap=_flag(self.snap, "snap"), collapse_boundary=_flag(self.collapse_boundary, "collapse_boundary"))
-        _set(self, polish_rounds=_integer(self.polish_rounds, "polish_rounds", low=0))
+        _set(self, **{k: _integer(getattr(self, k), k, low=0) for k in ("polish_rounds", "defect_rounds")})
         _set(self, polish_trade=_trade(self.polish_trade, "polish_trade"))
-        for name in ("snap_min_quality", "collapse_min_quality", "collapse_outside_quality"):
-            _set(self, **{name: _number(getattr(self, name), name, high=1.0)})
+        _set(self, **{k: _number(getattr(self, k), k, high=1.0) for k in ("snap_min_quality", "collapse_min_quality", "collapse_outside_quality")})
         _set(self, collapse_max_sag=_number(self.collapse_max_sag, "collapse_max_sag"))
 
 

@@ -11,7 +11,7 @@ import dataclasses
 
 import numpy as np
 
-from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions
+from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions, _topology as topology
 from ._problem import Problem
 from ._mesh import Mesh, radius_ratios_host
 from ._records import SolveRecord
@@ -126,7 +126,11 @@ def polish(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
             state = flip(problem, state, chain_edges(state.chains), "valence", opt.polish.polish_trade)
         else:
             state = flip(problem, state, chain_edges(state.chains), "quality")
-        if state.flips == before:
+        moves = 0
+        if k < opt.polish.defect_rounds and k + 1 < opt.polish.polish_rounds:
+            trade = opt.polish.polish_trade if k == 0 else opt.stage2.flip_trade
+            state, moves = topology.remove_defects(problem, state, trade)
+        if state.flips == before and not moves:
             break
     return state, records
 
