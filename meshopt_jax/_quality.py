@@ -22,6 +22,7 @@ from ._mesh import Mesh
 from ._gaps import subdivide
 from ._operator import stable_time_step
 from ._sizing import SizeField, VelocityModel, size_field
+from ._valence import defect_census
 
 __all__ = [
     "QualityReport",
@@ -291,6 +292,8 @@ def quality_report(
       ``assembled_over_element`` (dt_assembled / dt_element, >= 1), the vertex where the
       limiting mode sits: ``mode_vertex``, ``mode_x``, ``mode_z`` (m), ``mode_triangles``
       (triangles at it), ``mode_vp`` (m/s), and ``assembled_converged``.
+    * ``valence``: the valence defects (vertices with more or fewer triangles than an
+      equilateral mesh's), `_valence.defect_census`.
 
     The time step is an *estimate* for an explicit P1 (linear triangle) acoustic/elastic
     solver with a lumped (diagonal) mass matrix and central differences (leapfrog) in
@@ -322,6 +325,7 @@ def quality_report(
         f3=_fit_energy(mesh, curves),
         curves=_curve_fits(mesh, curves, size, spacing),
         time_step=_time_step(mesh, tq, model),
+        valence=defect_census(mesh.points, mesh.triangles),
     )
 
 

@@ -86,3 +86,14 @@ def test_a_vertex_removed_and_its_hole_fanned_leaves_a_hub_with_two_more_and_two
     assert (ex[h[0]], ex[h[1]], ex[h[5]]) == (2, -1, -1) and np.count_nonzero(ex) == 3
     c = defect_census(pts, t)
     assert (c["vertices"], c["defects"], c["fewer"], c["more"], c["worse"]) == (len(pts) - 1, 3, 2, 0, 1)
+
+
+def test_the_quality_report_carries_the_census():
+    from meshopt_jax import Mesh, VelocityModel, quality_report
+
+    pts, tri = _lattice()
+    t, _, _ = _flip_one(pts, tri)
+    model = VelocityModel(np.full((20, 20), 2000.0), (1.0, 1.0))
+    rep = quality_report(Mesh(pts, t), model, [], scaleref=1.0)
+    assert rep["valence"] == defect_census(pts, t) and rep["valence"]["defects"] == 4
+    assert "valence.defects" in str(rep)
