@@ -16,6 +16,12 @@ removing or adding a vertex next to it lets it climb and meet another one. Two m
 Neither move touches a chain edge, a fixed vertex or the mesh boundary, and every changed
 triangle stays counter-clockwise with q (eq. 5-8) at least ``min_quality``. `remove_defects`
 drives both on a pipeline state (between the polish solves, ``PolishOptions.defect_rounds``).
+
+Measured on model2 (``defect_rounds=2``, 1e4 / 1e5 triangles): q mean 0.9835 -> 0.9851 /
+0.9847 -> 0.9865, defects 17 -> 14 % of the vertices, but f1 0.061 -> 0.065 / 0.059 -> 0.061
+and q min at 1e5 0.742 -> 0.711: off by default. The moves shift the f1 / q mean trade of
+the weights: with ``weights=(1.5, 15, 1)`` as well, q mean 0.9846 / 0.9860 and f1 0.060 /
+0.056, both better than the defaults' (q min 0.76 / 0.71 against 0.80 / 0.74).
 """
 
 from __future__ import annotations
