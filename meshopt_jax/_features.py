@@ -11,6 +11,17 @@ fractions of the velocity's scl, down to ``floor``) whose chord stays within ``t
 scl of the curve; and an edge is never longer than the piece of curve between two key
 points (else one of them could not be a vertex): teeth of 33 m of arc under 32-47 m
 elements ask for 19 m (0.4-0.6 scl) there, a domain box's corners nothing.
+
+Except a piece shorter than the floor's edge (a / sqrt(3) below ``floor`` scl somewhere
+along it): `lower_size` floors the size there anyway, so its limit only left a zone at the
+floor around the piece, whose triangles crowd the piece's key points. Such a piece asks
+nothing; its key points take their other pieces' limits. The sharp zigzag's two end
+pieces (16 m, at a 39-degree and a 142-degree side corner): with the limit, the smallest
+di/scl over seeds 0-3 was 0.166, 0.184, 0.182, 0.182 (three triangles of 0.17-0.18 round
+the last tooth on seed 0, 0.19-0.20 at the other end on seeds 2, 3) and the assembled
+time step 4.5-6.0 ms; without, 0.187, 0.188, 0.190, 0.185 and 7.1-7.3 ms, all at the
+39-degree corner, whose one triangle has that piece and angle whatever the size
+(`_corners` lengthens it).
 """
 
 from __future__ import annotations
@@ -28,6 +39,8 @@ from ._sizing import SizeField
 # 25 % of the largest that follows the curve
 _LADDER = 0.8 ** np.arange(0, 14)
 _CORNER = 30.0  # degrees: the key points' corner angle (`key_points`)
+#: a closed curve's corner sharper than this (inside, degrees) gets one triangle (`_corners`)
+SHARP = 100.0
 
 
 def _corner_flags(loop: Float[np.ndarray, "l 2"], closed: bool) -> np.ndarray:
@@ -83,18 +96,23 @@ def _curve_limits(curve: Curve, size: SizeField, spacing: float, tolerance: floa
         want[fresh] = np.where(f < 1.0, f * scl[fresh], np.inf)
         settled |= ok
     want[~settled] = floor * scl[~settled]
-    return loop, np.minimum(want, _piece_limits(arc, flags) / np.sqrt(3.0))
+    pieces = _piece_limits(arc, flags, np.sqrt(3.0) * floor * scl)
+    return loop, np.minimum(want, pieces / np.sqrt(3.0))
 
 
-def _piece_limits(arc: Float[np.ndarray, " l"], flags: np.ndarray) -> np.ndarray:
+def _piece_limits(arc: Float[np.ndarray, " l"], flags: np.ndarray, short: np.ndarray | None = None) -> np.ndarray:
     """(l,) the arc length of the piece between the key points around each sample (a key
     point: the shorter of its two pieces). An edge longer than that cannot have both key
     points as vertices: the teeth of a sharp zigzag would be cut. ``arc``: the samples'
-    arc lengths."""
+    arc lengths. A piece shorter than ``short`` (the floor's edge, (l,)) at any of its
+    samples counts as no limit (the module's docstring)."""
     keys = np.flatnonzero(flags)
     if len(keys) < 2:
         return np.full(len(arc), np.inf)
     pieces = np.diff(arc[keys])  # (K-1,)
+    if short is not None:
+        longest = np.maximum.reduceat(short[: keys[-1] + 1], keys[:-1])  # (K-1,) each piece's largest
+        pieces = np.where(pieces < longest, np.inf, pieces)
     which = np.clip(np.searchsorted(keys, np.arange(len(arc)), side="right") - 1, 0, len(pieces) - 1)
     out = pieces[which]
     at = keys[1:-1]

@@ -14,6 +14,7 @@ import numpy as np
 
 from . import _stages as stages
 from ._curves import Curve, domain_curve
+from ._corners import lengthen_corner_pieces
 from ._errors import MeshoptError
 from ._features import feature_limits
 from ._gaps import gap_limits, lower_size
@@ -38,13 +39,19 @@ def _options(options) -> Options:
 
 
 def _joined(curves: list[Curve], size: SizeField, options: Options, progress) -> tuple[list[Curve], tuple[Join, ...]]:
-    """The curves smoothed (``follow="smooth"``) and their near ends joined
-    (``options.curves``), reported once."""
-    if options.curves.follow == "smooth":
-        curves = smooth_curves(curves, size, options.curves.smoothing)
-    curves, joins = join_curves(curves, size, options.curves.join_tolerance)
+    """The curves smoothed (``follow="smooth"``), their near ends joined and, with
+    ``follow="refine"``, the domain's short pieces at sharp corners lengthened within half
+    the curve tolerance (``options.curves``, `_corners`), reported once."""
+    c = options.curves
+    if c.follow == "smooth":
+        curves = smooth_curves(curves, size, c.smoothing)
+    curves, joins = join_curves(curves, size, c.join_tolerance)
     if joins:
         stage_reporter(progress)("joins", {"joins": len(joins), "text": "; ".join(map(str, joins))})
+    if c.follow == "refine":
+        curves, moves = lengthen_corner_pieces(curves, size, tolerance=c.tolerance, floor=c.gap_floor)
+        if moves:
+            stage_reporter(progress)("corners", {"moves": len(moves), "text": "; ".join(map(str, moves))})
     return curves, joins
 
 

@@ -154,6 +154,12 @@ def test_sharp_zigzag_is_followed_with_refine():
     rep = mj.quality_report(res.mesh, ex.model, res.curves, scaleref=ex.scaleref)
     assert res.status == "ok" and rep["curves"]["domain"]["max"] <= 0.1
     assert rep["q"]["min"] >= 0.5
+    # the curve as given: its last tooth moved 3.5 m on from the 39-degree side corner
+    # (`_corners`), within the tolerance; with the tooth and the corner as vertices the
+    # corner's one triangle has di <= 0.195 scl at q >= 0.5 (Gmsh: 0.206 at q 0.18)
+    given = mj.quality_report(res.mesh, ex.model, ex.curves, scaleref=ex.scaleref)
+    assert given["curves"]["domain"]["max"] <= 0.1
+    assert given["di_over_scl"]["min"] > 0.2
     off = mj.mesh_model(ex.model, ex.curves, scaleref=ex.scaleref, options=mj.Options().replace(follow="off"))
     assert off.status.startswith("curves off: domain")
 
