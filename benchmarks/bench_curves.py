@@ -6,7 +6,9 @@ the built-in model2 and zigzag_smooth, and a layer closing to 30 m under 100 m e
 Both meshers get the same domain, curves and velocity size field (eq. 5-1); each mesh is
 scored by the same ``quality_report`` against that size field. Columns: triangles, wall
 time, q min, q mean, the largest distance of any curve (as given) from the mesh edges in
-scl, the smallest di/scl, the assembled P1 time step, and our status.
+scl, the smallest di/scl, the assembled P1 time step, the vertices outside the domain curve
+and the boundary vertices with one triangle away from its corners under 100 degrees
+(`boundary_check`), and our status.
 
     python -m benchmarks.bench_curves [--models zigzag faulted ...] [--no-write]
 """
@@ -50,11 +52,13 @@ def _load(name):
 
 def _score(mesh, ex, field) -> dict:
     from meshopt_jax import quality_report
+    from meshopt_jax._quality import boundary_check
 
     rep = quality_report(mesh, ex.model, ex.curves, size=field)
+    edge = boundary_check(mesh, ex.domain)
     return {"triangles": int(mesh.n_triangles), "q_min": rep["q"]["min"], "q_mean": rep["q"]["mean"],
             "fit": max(c["max"] for c in rep["curves"].values()), "di_min": rep["di_over_scl"]["min"],
-            "dt_ms": 1e3 * rep["time_step"]["dt_assembled"]}
+            "dt_ms": 1e3 * rep["time_step"]["dt_assembled"], "outside": edge["outside"], "single": edge["single"]}
 
 
 def run(models=MODELS) -> list[dict]:
@@ -81,10 +85,11 @@ def run(models=MODELS) -> list[dict]:
 
 def table(rows) -> str:
     head = ("| model | tool | triangles | wall (s) | q min | q mean | curves max / scl | smallest di/scl "
-            "| dt assembled (ms) | status |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---|\n")
+            "| dt assembled (ms) | outside / single | status |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n")
     body = "".join(
         f"| {r['model']} | {r['tool']} | {r['triangles']:,} | {r['seconds']:.1f} | {fmt(r['q_min'])} | "
-        f"{r['q_mean']:.4f} | {fmt(r['fit'])} | {fmt(r['di_min'])} | {fmt(r['dt_ms'])} | {r['status']} |\n"
+        f"{r['q_mean']:.4f} | {fmt(r['fit'])} | {fmt(r['di_min'])} | {fmt(r['dt_ms'])} | "
+        f"{r['outside']} / {r['single']} | {r['status']} |\n"
         for r in rows
     )
     note = (f"\n{machine()}. Ours warm (compiled by a first run); the same velocity size field "

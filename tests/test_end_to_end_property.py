@@ -15,6 +15,7 @@ from hypothesis import HealthCheck, Phase, given, settings, strategies as st  # 
 
 import meshopt_jax as mj  # noqa: E402
 from meshopt_jax._mesh import radius_ratios_host  # noqa: E402
+from meshopt_jax._quality import boundary_check  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -74,3 +75,7 @@ def test_a_random_layered_model_gives_a_valid_mesh_or_our_error(problem):
     fits = {name: d["max"] for name, d in report["curves"].items()}
     assert len(fits) == len(curves)
     assert max(fits.values()) <= FIT_TOLERANCE, fits
+    # issue 20: no vertex outside the domain curve, no boundary vertex with one triangle
+    # but at a corner sharper than 100 degrees (`boundary_check`)
+    edge = boundary_check(mesh, curves[0])
+    assert edge["outside"] == 0 and edge["single"] == 0, edge

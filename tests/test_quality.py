@@ -185,3 +185,28 @@ def test_curve_offset_inside_counts_crossed_edges_as_near():
 def test_curve_wholly_outside_an_open_curve_is_nan():
     d = curve_distances(grid(4), Curve([[2000.0, 0.0], [3000.0, 0.0]]), constant_size(100.0))
     assert math.isnan(d["max"]) and d["samples"] == 0
+
+
+def test_boundary_check_counts_outside_and_single_triangle_vertices():
+    """The grid's square: two of its 90-degree corners hold one triangle each (the
+    diagonal's far ends), allowed under 100 degrees, counted under 80; a side vertex moved
+    1 m out is outside. The hexagon less one triangle: its two open vertices, at
+    120-degree corners, hold one triangle each."""
+    from meshopt_jax._quality import boundary_check
+
+    square = Curve([[0, 0], [1000, 0], [1000, 1000], [0, 1000]], closed=True, name="domain")
+    g = grid(4)
+    b = boundary_check(g, square)
+    assert (b["outside"], b["single"], b["single_at_corners"]) == (0, 0, 2)
+    assert boundary_check(g, square, sharp=80.0)["single"] == 2
+    p = g.points.copy()
+    p[2] = [500.0, -1.0]  # the bottom side's middle vertex
+    b = boundary_check(Mesh(p, g.triangles), square)
+    assert b["outside"] == 1 and b["outside_max"] == pytest.approx(1.0) and b["outside_points"] == [[500.0, -1.0]]
+    h = hexagon()
+    ring = Curve(h.points[1:], closed=True, name="hexagon")
+    assert boundary_check(h, ring)["single"] == 0
+    cut = Mesh(h.points, h.triangles[1:])
+    b = boundary_check(cut, ring)
+    assert b["single"] == 2 and sorted(map(tuple, np.round(b["single_points"], 6))) == sorted(
+        map(tuple, np.round(h.points[[1, 2]], 6)))

@@ -88,3 +88,25 @@ def test_boundary_vertices_just_outside_the_domain_go_onto_it():
     keep = np.ones(len(pts), bool)
     keep[[55, 87]] = False
     assert np.array_equal(out.points[keep], moved[keep])
+
+
+@pytest.mark.slow
+def test_a_meshed_small_model_stays_in_its_domain():
+    """Issue 20's boundary target on a small model with a 53-degree corner and a horizon
+    ending on the slanted side: no vertex outside the domain curve, no boundary vertex with
+    one triangle but at that corner (where there is one: counted under a 50-degree bound)."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import meshopt_jax as mj
+    from meshopt_jax._quality import boundary_check
+
+    W, H, d = 1200.0, 400.0, 10.0
+    X, Z = np.meshgrid(np.arange(0, W + d, d), np.arange(0, H + d, d))
+    model = mj.VelocityModel(np.where(Z < 200, 1500.0, 2500.0), (d, d))
+    dom = mj.Curve([[0, 0], [800, 0], [1100, 400], [0, 400]], closed=True, name="domain")
+    h = mj.Curve(np.c_[np.linspace(0, 950, 39), np.full(39, 200.0)], name="h")
+    res = mj.mesh_model(model, [dom, h], scaleref=25.0)
+    b = boundary_check(res.mesh, dom)
+    assert res.status == "ok" and b["outside"] == 0 and b["single"] == 0, b
+    assert b["single_at_corners"] == 1 and boundary_check(res.mesh, dom, sharp=50.0)["single"] == 1
