@@ -35,7 +35,7 @@ from ._features import SHARP
 from ._gaps import subdivide
 from ._sizing import SizeField
 
-__all__ = ["CornerMove", "lengthen_corner_pieces"]
+__all__ = ["CornerMove", "inside_angles", "lengthen_corner_pieces"]
 
 _TURN = 30.0  # degrees: a key point's corner (`_curves.key_points`)
 _STEPS = 40  # bisection steps on t: t_max / 2^40, far below round-off of the points
@@ -65,7 +65,7 @@ class CornerMove:
                 f"{self.piece[1]:.3g} m ({self.miss:.3f} scl off)")
 
 
-def _inside_angles(pts: Float[np.ndarray, "k 2"]) -> Float[np.ndarray, " k"]:
+def inside_angles(pts: Float[np.ndarray, "k 2"]) -> Float[np.ndarray, " k"]:
     """(k,) the inside angle (degrees) at each vertex of a closed polygon, either orientation."""
     u = np.roll(pts, 1, axis=0) - pts
     v = np.roll(pts, -1, axis=0) - pts
@@ -109,7 +109,7 @@ def lengthen_corner_pieces(
     n = len(pts)
     if n < 4:
         return curves, ()
-    inside = _inside_angles(pts)
+    inside = inside_angles(pts)
     turn = np.abs(180.0 - inside)  # (n,) degrees the curve turns at each vertex
     others = [c.loop_points() for j, c in enumerate(curves) if j != k]
     scale = float(np.ptp(pts, axis=0).max())

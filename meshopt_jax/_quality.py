@@ -238,7 +238,7 @@ def boundary_check(mesh: Mesh, domain: Curve, *, sharp: float = SHARP_CORNER) ->
     """
     from matplotlib.path import Path
 
-    from ._corners import _inside_angles
+    from ._corners import inside_angles
 
     if not domain.closed:
         raise MeshoptError(f"boundary_check needs the closed domain curve, got the open {domain._what()}")
@@ -251,7 +251,7 @@ def boundary_check(mesh: Mesh, domain: Curve, *, sharp: float = SHARP_CORNER) ->
     far = dist > 1e-9 * extent
     count = np.bincount(np.asarray(mesh.triangles).ravel(), minlength=mesh.n_points)  # (n,) triangles per vertex
     single = mesh.boundary_vertices() & (count == 1)
-    corners = domain.points[_inside_angles(domain.points) < sharp]  # (c, 2)
+    corners = domain.points[inside_angles(domain.points) < sharp]  # (c, 2)
     at = np.zeros(int(single.sum()), bool)
     if len(corners) and single.any():
         at = np.min(np.linalg.norm(p[single][:, None] - corners[None], axis=2), axis=1) <= 1e-6 * extent
