@@ -366,7 +366,10 @@ class CurveOptions:
         follow: "refine": the size field is lowered where a curve bends or turns within an
             element, until edges between its key points can follow it within
             ``tolerance`` (``_features``; the smallest di/scl pays, never below
-            ``gap_floor``); "smooth": the curves are smoothed first by a Gaussian of
+            ``gap_floor``), and a piece of the domain shorter than the floor's edge at a
+            corner sharper than 100 degrees is lengthened by moving its far key point on
+            along it, within 0.75 ``tolerance`` (``_corners``; ``MeshResult.curves`` has
+            the moved domain: the zigzag's last tooth, 3.5 m); "smooth": the curves are smoothed first by a Gaussian of
             ``smoothing`` scl (`_smoothing`; the thesis's way, figure 5-15), and the mesh
             follows the smoothed curves (``MeshResult.curves``; ``quality_report`` against
             your own curves gives the distance to them); "off": the velocity's size only.
