@@ -52,7 +52,7 @@ def _load(name):
 
 def _score(mesh, ex, field) -> dict:
     from meshopt_jax import quality_report
-    from meshopt_jax._quality import boundary_check
+    from meshopt_jax._boundary_check import boundary_check
 
     rep = quality_report(mesh, ex.model, ex.curves, size=field)
     edge = boundary_check(mesh, ex.domain)

@@ -10,13 +10,11 @@ what the command line and short scripts want.
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
 from typing import Any
 
-import numpy as np
-
 from ._errors import MeshoptError
+from ._validate import choice as _choice, flag as _flag, integer as _integer, number as _number
+from ._validate import set_fields as _set, trade as _trade
 
 __all__ = [
     "DEFAULT_WEIGHTS",
@@ -32,52 +30,6 @@ __all__ = [
 #: (w1, w2, w3) of eq. 5-18a: size, shape, fit. w2 = 15 is the thesis's choice for shape
 #: over size; w3 is then normalised by eqs. 5-19, 5-20.
 DEFAULT_WEIGHTS = (1.0, 15.0, 1.0)
-
-
-def _number(value, name: str, *, low: float = 0.0, strict: bool = False, high: float | None = None) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise MeshoptError(f"{name} must be a number, got {value!r}") from None
-    bad = not math.isfinite(v) or (v <= low if strict else v < low) or (high is not None and v > high)
-    if bad:
-        rel = ">" if strict else ">="
-        upper = f" and <= {high:g}" if high is not None else ""
-        raise MeshoptError(f"{name} must be a finite number {rel} {low:g}{upper}, got {value!r}")
-    return v
-
-
-def _integer(value, name: str, *, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or int(value) != value:
-        raise MeshoptError(f"{name} must be an integer >= {low}, got {value!r}")
-    if value < low:
-        raise MeshoptError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
-
-
-def _flag(value, name: str) -> bool:
-    if not isinstance(value, bool | np.bool_):
-        raise MeshoptError(f"{name} must be True or False, got {value!r}")
-    return bool(value)
-
-
-def _choice(value, name: str, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise MeshoptError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
-    return value
-
-
-def _trade(value, name: str) -> tuple[float, float, float]:
-    try:
-        floor, keep, weight = value
-    except (TypeError, ValueError):
-        raise MeshoptError(f"{name} must be (q floor, kept fraction of q, q weight), got {value!r}") from None
-    return (_number(floor, f"{name}[0]", high=1.0), _number(keep, f"{name}[1]", high=1.0), _number(weight, f"{name}[2]"))
-
-
-def _set(obj, **values) -> None:
-    for k, v in values.items():
-        object.__setattr__(obj, k, v)
 
 
 @dataclasses.dataclass(frozen=True)

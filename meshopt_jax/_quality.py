@@ -3,7 +3,7 @@
 `quality_report` gathers counts, angles, radius ratio q, size ratio di / scl, the
 energies f1, f2, f3, how closely the mesh edges follow each curve, and an estimate of
 the stable time step of an explicit P1 wave solver. `curve_distances` is the per-curve
-part on its own; `boundary_check` the mesh boundary against the domain curve.
+part on its own (`_boundary_check.boundary_check`: the mesh boundary against the domain curve).
 """
 
 from __future__ import annotations
@@ -28,7 +28,6 @@ __all__ = [
     "QualityReport",
     "quality_report",
     "curve_distances",
-    "boundary_check",
     "triangle_quality",
     "TIME_STEP_CONSTANT",
     "FIT_TOLERANCE",
@@ -216,54 +215,6 @@ def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | 
         f"frac_within_{FIT_TOLERANCE}": float(np.sum(w[rel <= FIT_TOLERANCE]) / total) if total > 0 else float(np.mean(rel <= FIT_TOLERANCE)),
         "length": total,
         "samples": int(len(pts)),
-    }
-
-
-# ----------------------------------------------------------------------------- the boundary
-
-#: a domain corner sharper than this (inside, degrees) may hold a vertex with one triangle
-SHARP_CORNER = 100.0
-
-
-def boundary_check(mesh: Mesh, domain: Curve, *, sharp: float = SHARP_CORNER) -> dict:
-    """The mesh boundary against the closed domain curve (issue 20). Host.
-
-    Returns a dict of plain values: ``outside``: how many vertices lie outside the domain
-    curve by more than round-off (1e-9 of its extent), ``outside_max`` (m): the farthest,
-    ``outside_points``: their (x, z); ``single``: how many boundary vertices belong to one
-    triangle only, away from the domain's corners sharper than ``sharp`` degrees inside
-    (where one triangle is all a corner has room for), ``single_points``: their (x, z);
-    ``single_at_corners``: how many single-triangle vertices sit on those corners.
-    A vertex counts as at a corner within 1e-6 of the extent (the pipeline puts one on
-    every corner exactly).
-    """
-    from matplotlib.path import Path
-
-    from ._corners import inside_angles
-
-    if not domain.closed:
-        raise MeshoptError(f"boundary_check needs the closed domain curve, got the open {domain._what()}")
-    p = mesh.points
-    extent = float(np.ptp(domain.points, axis=0).max())
-    out = ~Path(domain.loop_points()).contains_points(p)
-    dist = np.zeros(len(p))
-    if out.any():
-        dist[out] = domain.project(p[out]).distance
-    far = dist > 1e-9 * extent
-    count = np.bincount(np.asarray(mesh.triangles).ravel(), minlength=mesh.n_points)  # (n,) triangles per vertex
-    single = mesh.boundary_vertices() & (count == 1)
-    corners = domain.points[inside_angles(domain.points) < sharp]  # (c, 2)
-    at = np.zeros(int(single.sum()), bool)
-    if len(corners) and single.any():
-        at = np.min(np.linalg.norm(p[single][:, None] - corners[None], axis=2), axis=1) <= 1e-6 * extent
-        single[np.flatnonzero(single)[at]] = False
-    return {
-        "outside": int(far.sum()),
-        "outside_max": float(dist.max()) if len(dist) else 0.0,
-        "outside_points": p[far].tolist(),
-        "single": int(single.sum()),
-        "single_points": p[single].tolist(),
-        "single_at_corners": int(at.sum()),
     }
 
 

@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, Phase, given, settings, strategies as st  # 
 
 import meshopt_jax as mj  # noqa: E402
 from meshopt_jax._mesh import radius_ratios_host  # noqa: E402
-from meshopt_jax._quality import boundary_check  # noqa: E402
+from meshopt_jax._boundary_check import boundary_check  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

@@ -192,7 +192,7 @@ def test_boundary_check_counts_outside_and_single_triangle_vertices():
     diagonal's far ends), allowed under 100 degrees, counted under 80; a side vertex moved
     1 m out is outside. The hexagon less one triangle: its two open vertices, at
     120-degree corners, hold one triangle each."""
-    from meshopt_jax._quality import boundary_check
+    from meshopt_jax._boundary_check import boundary_check
 
     square = Curve([[0, 0], [1000, 0], [1000, 1000], [0, 1000]], closed=True, name="domain")
     g = grid(4)

@@ -99,7 +99,7 @@ def test_a_meshed_small_model_stays_in_its_domain():
 
     jax.config.update("jax_enable_x64", True)
     import meshopt_jax as mj
-    from meshopt_jax._quality import boundary_check
+    from meshopt_jax._boundary_check import boundary_check
 
     W, H, d = 1200.0, 400.0, 10.0
     X, Z = np.meshgrid(np.arange(0, W + d, d), np.arange(0, H + d, d))
