@@ -216,6 +216,8 @@ class Stage2Options:
             the final meshes are worse at 100 steps (model2's smallest di/scl 0.34-0.36 on
             3 of 4 seeds, against 0.55-0.71), and later rounds, which start from a large f3,
             stall with it (15 accepted steps of 200); so it is off.
+        domain_slide: the vertices stage 1 held on the domain curve (``initial_mesh`` seeds
+            them there) slide along it in stage 2, its corners held; False frees them.
         f3_decrease: a round whose f3 is not below this fraction of the last one's ends it.
         flip_trade: the valence flips' (q floor, kept fraction of q, q weight): a flip may
             leave the pair's worse q no lower than max(floor, kept * q), and a gain of
@@ -226,6 +228,7 @@ class Stage2Options:
     max_rounds: int = 6
     round_max_steps: int | None = None
     precondition: bool = False
+    domain_slide: bool = True
     f3_decrease: float = 0.999
     flip_trade: tuple[float, float, float] = (0.5, 0.8, 10.0)
 
@@ -234,6 +237,7 @@ class Stage2Options:
         if self.round_max_steps is not None:
             _set(self, round_max_steps=_integer(self.round_max_steps, "round_max_steps", low=1))
         _set(self, precondition=_flag(self.precondition, "precondition"))
+        _set(self, domain_slide=_flag(self.domain_slide, "domain_slide"))
         _set(self, f3_decrease=_number(self.f3_decrease, "f3_decrease", strict=True, high=1.0))
         _set(self, flip_trade=_trade(self.flip_trade, "flip_trade"))
 

@@ -12,7 +12,7 @@ import dataclasses
 import numpy as np
 
 from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions
-from ._problem import Problem
+from ._problem import Problem, _at_key_points
 from ._mesh import Mesh, radius_ratios_host
 from ._records import SolveRecord
 from ._result import LastSolve, MeshResult
@@ -44,7 +44,8 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
         return state, []
     opt = problem.options
     w1, w2, w3 = opt.energy.weights
-    state = state.replace(fixed=problem.corners | problem.key_fixed)
+    held, sliding = _domain_vertices(problem, state)
+    state = state.replace(fixed=problem.corners | problem.key_fixed | held)
     records: Records = []
     signature, w3n, f3_prev = None, None, np.inf
     for rnd in range(opt.stage2.max_rounds):
@@ -55,7 +56,8 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
         if w3n is None:
             f3_start = fit.fit_energy_host(problem.to_solver(state.points), polys)
             w3n = fit.normalised_weight(w3, f3_start, opt.energy.w3_offset)  # eqs. 5-19, 5-20
-        state, record = inner_solve(problem, state, "stage2", rnd, (w1, w2, w3n), polys,
+        slide = _domain_slide(problem, state, sliding)
+        state, record = inner_solve(problem, state, "stage2", rnd, (w1, w2, w3n), polys, slide=slide,
                                     budget=opt.stage2.round_max_steps, precondition=opt.stage2.precondition and rnd == 0)
         records.append(record)
         f3_new = fit.fit_energy_host(problem.to_solver(state.points), polys)
@@ -66,6 +68,34 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
             break
         f3_prev = f3_new
     return state, records
+
+
+def _domain_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, np.ndarray]:
+    """``(held, sliding)`` ``(n,)``: the vertices stage 1 held on the domain curve (``initial_mesh``
+    seeds them there with ``on_curves``), split into those on its key points (its corners),
+    which stage 2 holds, and the others, which slide along it (``Stage2Options.domain_slide``).
+
+    Freed, they drifted up to 0.66 scl off the curve in round 0 (model2), into the padding's
+    large triangles, where round 0's polygons (found before it) no longer describe the fit:
+    round 1 then started from an f3 1e4-1e5 times round 0's end (issue 18)."""
+    n = len(state.points)
+    if not problem.options.stage2.domain_slide:
+        return np.zeros(n, bool), np.zeros(n, bool)
+    y = problem.to_solver(state.points)
+    domain = problem.scaled_curves[problem.curves.index(problem.domain)]
+    tol = 1e-9 * float(np.ptp(y, axis=0).max())
+    on = np.asarray(state.fixed) & ~problem.corners & (domain.project(y).distance <= tol)
+    key = on & _at_key_points(state.points, [problem.domain])
+    return key, on & ~key
+
+
+def _domain_slide(problem: Problem, state: MeshState, sliding: np.ndarray) -> dict | None:
+    """The slide parameters (``conform.slide_parameters``) of ``sliding`` on the domain curve, or None."""
+    if not sliding.any():
+        return None
+    k = problem.curves.index(problem.domain)
+    y = problem.to_solver(state.points)
+    return conform.slide_parameters(y, problem.scaled_curves, {problem.domain.label(k): np.flatnonzero(sliding)}, sliding)
 
 
 def snap(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
