@@ -210,14 +210,21 @@ class Stage2Options:
             Re-measured (issue 18) over seeds 0-3 of model1, model2, zigzag_smooth: 100
             saves 9-31 % of a run's steps, but 3 of the 12 runs lost the smallest di/scl
             (0.34-0.42 against 0.55-0.71) and model1 seed 0 its domain (0.16 scl off).
-        precondition: round 0's solve in per-vertex 2x2 Hessian-block variables
+        precondition: stage 2's solves in per-vertex 2x2 Hessian-block variables
             (`_preconditioner`) instead of the size scaling. It minimises far faster
-            (model2: energy 0.713 after 10 steps, 0.750 unpreconditioned after 200) but
-            the final meshes are worse at 100 steps (model2's smallest di/scl 0.34-0.36 on
-            3 of 4 seeds, against 0.55-0.71), and later rounds, which start from a large f3,
-            stall with it (15 accepted steps of 200); so it is off.
-        domain_slide: the vertices stage 1 held on the domain curve (``initial_mesh`` seeds
-            them there) slide along it in stage 2, its corners held; False frees them.
+            (model2: energy 0.713 after 10 steps, 0.750 unpreconditioned after 200). Off:
+            measured before ``slide`` (round 0 only), the meshes were worse at 100 steps
+            (model2's smallest di/scl 0.34-0.36 on 3 of 4 seeds, against 0.55-0.71), and
+            later rounds, which then started from f3 1e4 times round 0's end, stalled.
+        slide: "domain": the vertices stage 1 held on the domain curve (``initial_mesh``
+            seeds them there) slide along it in stage 2, its corners held; "curves": every
+            curve's do; "off" frees them (the key points' stay held). Freed, the domain's
+            left the polygons found before the round (round 1 started at 1e4-2e5 times
+            round 0's end f3; "domain": 0.99-1.46 on model1, model2, zigzag_smooth seeds
+            0-3, q min and fit the same or better, smallest di/scl 0.01-0.07 lower on 10 of
+            12). "curves" took model2's q mean to 0.964 on seeds 1 and 3 (0.976 "domain").
+        round_ftol: the stage-2 solves' convergence test (``SolveOptions.window``, this ``ftol``);
+            None: ``SolveOptions.ftol``. Its compiled loop is the same.
         f3_decrease: a round whose f3 is not below this fraction of the last one's ends it.
         flip_trade: the valence flips' (q floor, kept fraction of q, q weight): a flip may
             leave the pair's worse q no lower than max(floor, kept * q), and a gain of
@@ -228,7 +235,8 @@ class Stage2Options:
     max_rounds: int = 6
     round_max_steps: int | None = None
     precondition: bool = False
-    domain_slide: bool = True
+    slide: str = "domain"
+    round_ftol: float | None = None
     f3_decrease: float = 0.999
     flip_trade: tuple[float, float, float] = (0.5, 0.8, 10.0)
 
@@ -237,7 +245,9 @@ class Stage2Options:
         if self.round_max_steps is not None:
             _set(self, round_max_steps=_integer(self.round_max_steps, "round_max_steps", low=1))
         _set(self, precondition=_flag(self.precondition, "precondition"))
-        _set(self, domain_slide=_flag(self.domain_slide, "domain_slide"))
+        _set(self, slide=_choice(self.slide, "slide", ("domain", "curves", "off")))
+        if self.round_ftol is not None:
+            _set(self, round_ftol=_number(self.round_ftol, "round_ftol", high=1.0))
         _set(self, f3_decrease=_number(self.f3_decrease, "f3_decrease", strict=True, high=1.0))
         _set(self, flip_trade=_trade(self.flip_trade, "flip_trade"))
 

@@ -129,9 +129,13 @@ def node_positions_host(
     c = np.flatnonzero(kind == NODE_CROSSING)
     if len(c):
         pi, pj = points[i[c]], points[j[c]]
-        d = b[c] - a[c]
-        mu = cross2(a[c] - pi, d) / cross2(pj - pi, d)
-        pos[c] = pi + mu[:, None] * (pj - pi)
+        d, e = b[c] - a[c], pj - pi
+        # As _fit.node_positions: an edge (numerically) parallel to its curve segment (two
+        # vertices sliding on one segment, stage 2) takes its midpoint, not 0 / 0.
+        den = cross2(e, d)
+        ok = np.abs(den) > 1e-12 * np.sqrt(np.sum(e * e, axis=-1) * np.sum(d * d, axis=-1))
+        mu = np.where(ok, cross2(a[c] - pi, d) / np.where(ok, den, 1.0), 0.5)
+        pos[c] = pi + mu[:, None] * e
     return pos
 
 

@@ -44,7 +44,7 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
         return state, []
     opt = problem.options
     w1, w2, w3 = opt.energy.weights
-    held, sliding = _domain_vertices(problem, state)
+    held, sliding = _curve_vertices(problem, state)
     state = state.replace(fixed=problem.corners | problem.key_fixed | held)
     records: Records = []
     signature, w3n, f3_prev = None, None, np.inf
@@ -56,9 +56,9 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
         if w3n is None:
             f3_start = fit.fit_energy_host(problem.to_solver(state.points), polys)
             w3n = fit.normalised_weight(w3, f3_start, opt.energy.w3_offset)  # eqs. 5-19, 5-20
-        slide = _domain_slide(problem, state, sliding)
+        slide = _curve_slide(problem, state, sliding)
         state, record = inner_solve(problem, state, "stage2", rnd, (w1, w2, w3n), polys, slide=slide,
-                                    budget=opt.stage2.round_max_steps, precondition=opt.stage2.precondition and rnd == 0)
+                                    budget=opt.stage2.round_max_steps, ftol=opt.stage2.round_ftol, precondition=opt.stage2.precondition)
         records.append(record)
         f3_new = fit.fit_energy_host(problem.to_solver(state.points), polys)
         if not record.result.usable:
@@ -70,32 +70,41 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
     return state, records
 
 
-def _domain_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, np.ndarray]:
-    """``(held, sliding)`` ``(n,)``: the vertices stage 1 held on the domain curve (``initial_mesh``
-    seeds them there with ``on_curves``), split into those on its key points (its corners),
-    which stage 2 holds, and the others, which slide along it (``Stage2Options.domain_slide``).
+def _curve_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``(held (n,), chains)``: of the vertices stage 1 held on the curves (``initial_mesh``
+    seeds them there with ``on_curves``), those on key points (corners, junctions, ends),
+    which stage 2 holds, and per curve the others, which slide along it
+    (``Stage2Options.slide``: the domain curve's, every curve's, or none).
 
-    Freed, they drifted up to 0.66 scl off the curve in round 0 (model2), into the padding's
-    large triangles, where round 0's polygons (found before it) no longer describe the fit:
-    round 1 then started from an f3 1e4-1e5 times round 0's end (issue 18)."""
+    Freed, the domain's drifted up to 0.66 scl off its curve in round 0 (model2), into the
+    padding's large triangles, where round 0's polygons (found before it) no longer
+    describe the fit: round 1 then started from an f3 1e4-1e5 times round 0's end (issue 18)."""
     n = len(state.points)
-    if not problem.options.stage2.domain_slide:
-        return np.zeros(n, bool), np.zeros(n, bool)
+    mode = problem.options.stage2.slide
+    held, chains = np.zeros(n, bool), {}
+    if mode == "off":
+        return held, chains
     y = problem.to_solver(state.points)
-    domain = problem.scaled_curves[problem.curves.index(problem.domain)]
     tol = 1e-9 * float(np.ptp(y, axis=0).max())
-    on = np.asarray(state.fixed) & ~problem.corners & (domain.project(y).distance <= tol)
-    key = on & _at_key_points(state.points, [problem.domain])
-    return key, on & ~key
+    free = np.asarray(state.fixed) & ~problem.corners
+    key = _at_key_points(state.points, problem.curves)
+    for k, curve in enumerate(problem.curves):
+        if mode == "domain" and curve is not problem.domain:
+            continue
+        on = free & (problem.scaled_curves[k].project(y).distance <= tol)
+        held |= on & key
+        chains[curve.label(k)] = np.flatnonzero(on & ~key & ~held)
+    return held, chains
 
 
-def _domain_slide(problem: Problem, state: MeshState, sliding: np.ndarray) -> dict | None:
-    """The slide parameters (``conform.slide_parameters``) of ``sliding`` on the domain curve, or None."""
-    if not sliding.any():
+def _curve_slide(problem: Problem, state: MeshState, chains: dict[str, np.ndarray]) -> dict | None:
+    """The slide parameters (``conform.slide_parameters``) of the chains' vertices, or None."""
+    if not any(len(c) for c in chains.values()):
         return None
-    k = problem.curves.index(problem.domain)
-    y = problem.to_solver(state.points)
-    return conform.slide_parameters(y, problem.scaled_curves, {problem.domain.label(k): np.flatnonzero(sliding)}, sliding)
+    sliding = np.zeros(len(state.points), bool)
+    for c in chains.values():
+        sliding[c] = True
+    return conform.slide_parameters(problem.to_solver(state.points), problem.scaled_curves, chains, sliding)
 
 
 def snap(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:

@@ -1,0 +1,106 @@
+"""Stage 2's rounds (issue 18): the curve vertices that slide in them, and what the next
+round's crossing search finds after one."""
+
+import jax
+import numpy as np
+import pytest
+
+from meshopt_jax import MeshoptError, Options, examples, mesh_model
+from meshopt_jax import _fit as fit
+from meshopt_jax._polygons import Polygons, node_positions_host
+from meshopt_jax._walker import NODE_CROSSING
+
+jax.config.update("jax_enable_x64", True)
+
+
+def _stage2(res):
+    return [r for r in res.records if r.stage == "stage2"]
+
+
+# model1 at scaleref 96: about 190 triangles, and the blow-up of issue 18 (round 1 started
+# at 4.6e3-5.9e3 times round 0's end f3 on seeds 0, 1 with the domain's vertices freed).
+SMALL = dict(name="model1", scaleref=96.0)
+
+
+def _run(**changes):
+    ex = examples.load(SMALL["name"])
+    res = mesh_model(ex.model, ex.curves, scaleref=SMALL["scaleref"], options=Options(keep_meshes=True).replace(**changes))
+    return ex, res
+
+
+@pytest.fixture(scope="module")
+def default_run():
+    return _run()
+
+
+def _f3_jump(res) -> float:
+    s2 = _stage2(res)
+    assert len(s2) >= 2
+    end0 = s2[0].values[np.isfinite(s2[0].values[:, 0])][-1, 3]
+    return s2[1].values[0, 3] / end0
+
+
+def test_round_one_starts_near_where_round_zero_ended(default_run):
+    """Round 0's solve sees the polygons found before it; round 1's search, after it, must
+    find about the same f3 (1.36 here)."""
+    _, res = default_run
+    assert 0.5 <= _f3_jump(res) <= 3.0
+
+
+def _off_domain(ex, points):
+    return ex.domain.project(points).distance
+
+
+def test_the_domain_vertices_slide_along_it_through_stage_2(default_run):
+    """The vertices stage 1 held on the domain curve (seeded there) stay on it after every
+    stage-2 round (to round-off), and move along it; the domain's corners stay put."""
+    ex, res = default_run
+    s1, s2 = res.records[0], _stage2(res)
+    on = _off_domain(ex, s1.points) < 1e-9
+    assert on.sum() > 20
+    for r in s2:
+        assert _off_domain(ex, r.points[on]).max() < 1e-6, r.round
+    moved = np.linalg.norm(s2[-1].points[on] - s1.points[on], axis=1)
+    assert np.count_nonzero(moved > 1.0) > on.sum() // 4
+    for c in ex.domain.points[[0, -3, -2, -1]]:
+        k = np.flatnonzero(np.linalg.norm(s1.points - c, axis=1) < 1e-9)
+        assert len(k) == 1
+        np.testing.assert_array_equal(s2[-1].points[k], s1.points[k])
+
+
+def test_freed_domain_vertices_leave_it_and_round_one_jumps():
+    """slide="off" (stage 2 before issue 18) frees them: they leave the curve, and the next
+    crossing search finds an f3 thousands of times round 0's end (the counterpart of the
+    two tests above)."""
+    ex, res = _run(slide="off")
+    s1, s2 = res.records[0], _stage2(res)
+    on = _off_domain(ex, s1.points) < 1e-9
+    assert _off_domain(ex, s2[0].points[on]).max() > 1.0
+    assert _f3_jump(res) > 100.0
+
+
+def _one_crossing(pi, pj, a, b) -> Polygons:
+    z = np.zeros(1, np.int64)
+    return Polygons(kind=np.array([NODE_CROSSING]), i=z, j=z + 1, a=np.array([a], float), b=np.array([b], float),
+                    next=z, poly=z, first=z, mask=np.ones(1, bool), on_curve=np.zeros(1, bool), segment=z,
+                    triangle=z, curve=z, case=z, poly_mask=np.ones(1, bool), n_polygons=1, n_segments=1)
+
+
+@pytest.mark.parametrize("pj", [(3.0, 0.0), (2.0, 1.0)])
+def test_host_node_positions_match_the_traced_ones_for_an_edge_along_its_segment(pj):
+    """An edge lying on its curve segment (two vertices sliding on it) has no crossing: the
+    host f3 (stage 2's stopping test) takes the edge's midpoint as the traced one does, not
+    NaN; a transversal edge's crossing is the same in both."""
+    points = np.array([[1.0, 0.0], pj])
+    polys = _one_crossing(points[0], points[1], (0.0, 0.0), (4.0, 0.0))
+    host = node_positions_host(points, polys.kind, polys.i, polys.j, polys.a, polys.b)
+    traced = np.asarray(fit.node_positions(points, polys))
+    assert np.isfinite(host).all()
+    np.testing.assert_allclose(host, traced, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("changes, message", [(dict(slide="all"), "slide must be one of"),
+                                              (dict(round_ftol=-1.0), "round_ftol must be")])
+def test_bad_stage2_options_are_refused(changes, message):
+    with pytest.raises(MeshoptError, match=message):
+        Options().replace(**changes)
