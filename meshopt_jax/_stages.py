@@ -38,8 +38,13 @@ def stage1(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
 
 def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
     """Rounds of (crossing search, solve of f1 + f2 + w3n f3, flips that keep the chains),
-    only the box corners fixed, until the crossings repeat, f3 stops falling, a solve
-    fails, or ``max_rounds``."""
+    the box corners and the crowded key points fixed (with ``Stage2Options.slide``, also
+    the domain's corners, its other seeded vertices sliding along it: ``_curve_vertices``), until the crossings repeat, f3 falls by less than
+    ``1 - f3_decrease`` in a round, a solve fails, or ``max_rounds``.
+
+    Each solve stops when its last ``SolveOptions.window`` accepted steps lowered the energy
+    by at most ``Stage2Options.round_ftol`` of it (stopped_by "energy"), on optimistix's
+    Cauchy test on y and f ("tolerances"), or at ``round_max_steps`` ("budget")."""
     if not problem.with_fit:
         return state, []
     opt = problem.options
@@ -78,7 +83,9 @@ def _curve_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, dic
 
     Freed, the domain's drifted up to 0.66 scl off its curve in round 0 (model2), into the
     padding's large triangles, where round 0's polygons (found before it) no longer
-    describe the fit: round 1 then started from an f3 1e4-1e5 times round 0's end (issue 18)."""
+    describe the fit: round 1 then started from an f3 1e4-1e5 times round 0's end (issue
+    18). Letting the lone corners slide too (the snap finds them again) brought that back
+    in part (11-64 times on model1 and zigzag_smooth), for the same quality."""
     n = len(state.points)
     mode = problem.options.stage2.slide
     held, chains = np.zeros(n, bool), {}

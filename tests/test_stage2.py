@@ -30,7 +30,7 @@ def _run(**changes):
 
 @pytest.fixture(scope="module")
 def default_run():
-    return _run()
+    return _run(slide="domain")
 
 
 def _f3_jump(res) -> float:
