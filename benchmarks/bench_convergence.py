@@ -10,6 +10,27 @@ start and end (the stage-2 round-1 blow-up: f3 at round 1's start against round 
 
     python -m benchmarks.bench_convergence [--models model2 zigzag_smooth model1] [--seeds 0 1 2 3]
         [--solves] [--set round_max_steps=100 ...]
+
+Measured (issue 18; 2 shared cores; the 12 runs of model2, zigzag_smooth, model1 seeds 0-3;
+means over the runs; quality is deterministic):
+
+| Stage2Options | converged / solves | steps | round-1 f3 jump | q min | q mean | f1 | di/scl | fit |
+|---|---:|---:|---:|---:|---:|---:|---:|---:|
+| defaults (slide="off") | 35 / 69 | 10674 | 3e3-2e5 | 0.725 | 0.9796 | 0.0690 | 0.677 | 0.040 |
+| slide="domain" | 42 / 96 | 14506 | 0.99-1.43 | 0.750 | 0.9796 | 0.0725 | 0.631 | 0.038 |
+| "domain", precondition | 44 / 85 | 12155 | 0.99-1.47 | 0.745 | 0.9796 | 0.0719 | 0.636 | 0.038 |
+| "domain", round_max_steps=100 | 34 / 91 | 10508 | 0.99-1.37 | 0.751 | 0.9798 | 0.0721 | 0.619 | 0.038 |
+| "domain", max_rounds=2 | 33 / 70 | 10754 | 0.99-1.43 | 0.750 | 0.9795 | 0.0721 | 0.634 | 0.038 |
+| "domain", round_ftol=0.01 | 75 / 89 | 8873 | 0.98-1.37 | 0.746 | 0.9797 | 0.0715 | 0.647 | 0.038 |
+| "domain", round_ftol=0.01, max_rounds=2 | 53 / 72 | 8579 | 0.98-1.37 | 0.747 | 0.9798 | 0.0717 | 0.627 | 0.038 |
+| "domain", corners sliding, round_ftol=0.01 | 62 / 85 | 9661 | 1.24-64 | 0.746 | 0.9798 | 0.0714 | 0.649 | 0.038 |
+
+slide="curves" took model2's q mean to 0.964 on seeds 1 and 3. On bench_curves (one run each)
+"domain" took zigzag's q min 0.74 -> 0.70 (q mean 0.9675 -> 0.9658) and zigzag_smooth's
+smallest di/scl 0.66 -> 0.63; round_ftol=0.01 with slide="off" took zigzag's q min to 0.64.
+The "domain" di/scl loss sits at the held domain corners (model1 seed 2: 0.754 -> 0.512 at
+the top-left corner). Hence the defaults stay. The rest of the budget is the snap and
+polish solves (zigzag_smooth, model1: snap round 0 and 1 at their 200 steps).
 """
 
 from __future__ import annotations

@@ -204,46 +204,16 @@ class Stage2Options:
         max_rounds: at most this many (crossing search, solve, flips) rounds; the loop
             also stops when the crossing structure repeats or f3 stops decreasing.
         round_max_steps: each stage-2 solve's step budget; None: the solve options' (at
-            most theirs: a smaller one reuses the compiled solve). Measured on the built-in
-            models: 100 or 50 save 3-55 % of the steps but cost the fit (model2 0.062 scl
-            at 100) or the smallest di/scl (model1 0.580 at 50), so the default keeps 200.
-            Re-measured (issue 18) over seeds 0-3 of model1, model2, zigzag_smooth: 100
-            saves 9-31 % of a run's steps, but 3 of the 12 runs lost the smallest di/scl
-            (0.34-0.42 against 0.55-0.71) and model1 seed 0 its domain (0.16 scl off).
-        precondition: stage 2's solves in per-vertex 2x2 Hessian-block variables
-            (`_preconditioner`) instead of the size scaling. It minimises far faster
-            (model2: energy 0.713 after 10 steps, 0.750 unpreconditioned after 200). Off:
-            measured before ``slide`` (round 0 only), the meshes were worse at 100 steps
-            (model2's smallest di/scl 0.34-0.36 on 3 of 4 seeds, against 0.55-0.71), and
-            later rounds, which then started from f3 1e4 times round 0's end, stalled.
-            With ``slide="domain"`` (every round preconditioned, seeds 0-3 of model1,
-            model2, zigzag_smooth): 44 of 85 solves converged (42 of 96 without), 12155
-            steps (14506), model2 seed 2's q min 0.707 (0.774). There ``round_max_steps=100``
-            gave 34 of 91, 10508 steps, model1 seed 1's smallest di/scl 0.53 (0.64);
-            ``f3_decrease=0.99`` changed nothing (rounds still gain over 1 %);
-            ``max_rounds=2`` 33 of 70, 10754 steps; with ``round_ftol=0.01`` 53 of 72, 8579.
-        slide: "domain": the vertices stage 1 held on the domain curve (``initial_mesh``
-            seeds them there) slide along it in stage 2, its corners held; "curves": every
-            curve's do; "off" frees them (the crowded key points' stay held). Freed, the domain's
-            left the polygons found before the round (round 1 started at 1e4-2e5 times
-            round 0's end f3; "domain": 0.99-1.46 on model1, model2, zigzag_smooth seeds
-            0-3). Against "off" over those 12 runs: q min 0.725 -> 0.750, q mean and fit
-            the same or better, but f1 0.069 -> 0.073 and the smallest di/scl 0.677 ->
-            0.631 (lower on 11 of 12; model1 seed 2 0.754 -> 0.512, a small triangle at the
-            held top-left corner); bench_curves: zigzag q min 0.74 -> 0.70, q mean 0.9675
-            -> 0.9658, zigzag_smooth smallest di/scl 0.66 -> 0.63. "curves" took model2's
-            q mean to 0.964 on seeds 1 and 3 (0.976 "domain"). So the default stays "off".
-        round_ftol: the stage-2 solves' convergence test: a solve stops once its last
-            ``SolveOptions.window`` (20) accepted steps lowered the energy by at most this
-            fraction of it (or on optimistix's Cauchy test, or at the step budget); None:
-            ``SolveOptions.ftol`` (1e-4). The compiled loop is the same. Stage 2's solves
-            still fell 1-3 % per 20 steps at their 200-step budget, and the snap and polish
-            after it redo the fit. 0.01 against 1e-4 (issue 18, "domain", model1, model2,
-            zigzag_smooth seeds 0-3): 75 of 89 solves stop on convergence (42 of 96), 8873
-            steps over the 12 runs (14506; 10674 with "off" and 1e-4), q mean and f1 no
-            worse on any run, smallest di/scl 0.631 -> 0.647, q min 0.750 -> 0.746 (lower
-            on 4 of 12, at most by 0.042), fit within 0.003 scl. With "off", 0.01 cost
-            zigzag's q min (bench_curves 0.74 -> 0.64), so the default stays None.
+            most theirs: a smaller one reuses the compiled solve). 100 cost the smallest
+            di/scl on some seeds (issue 18; the numbers: benchmarks/bench_convergence.py).
+        precondition: its solves in per-vertex 2x2 Hessian-block variables (`_preconditioner`):
+            far faster minimisation, no better meshes (bench_convergence).
+        slide: "domain": the vertices stage 1 held on the domain curve (seeded there) slide
+            along it, its corners held: round 1 starts near round 0's end f3, not 1e4 times
+            it; "curves": every curve's; "off": freed (cheaper in di/scl: bench_convergence).
+        round_ftol: the energy test of its solves (``SolveOptions.window`` accepted steps
+            lowered the energy by at most this fraction of it); None: ``SolveOptions.ftol``.
+            0.01 lets 84 % of them converge with "domain", at a cost (bench_convergence).
         f3_decrease: a round whose f3 is not below this fraction of the last one's ends it.
         flip_trade: the valence flips' (q floor, kept fraction of q, q weight): a flip may
             leave the pair's worse q no lower than max(floor, kept * q), and a gain of
@@ -263,10 +233,8 @@ class Stage2Options:
         _set(self, max_rounds=_integer(self.max_rounds, "max_rounds", low=1))
         if self.round_max_steps is not None:
             _set(self, round_max_steps=_integer(self.round_max_steps, "round_max_steps", low=1))
-        _set(self, precondition=_flag(self.precondition, "precondition"))
-        _set(self, slide=_choice(self.slide, "slide", ("domain", "curves", "off")))
-        if self.round_ftol is not None:
-            _set(self, round_ftol=_number(self.round_ftol, "round_ftol", high=1.0))
+        _set(self, precondition=_flag(self.precondition, "precondition"), slide=_choice(self.slide, "slide", ("domain", "curves", "off")))
+        _set(self, round_ftol=None if self.round_ftol is None else _number(self.round_ftol, "round_ftol", high=1.0))
         _set(self, f3_decrease=_number(self.f3_decrease, "f3_decrease", strict=True, high=1.0))
         _set(self, flip_trade=_trade(self.flip_trade, "flip_trade"))
 

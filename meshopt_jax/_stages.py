@@ -11,8 +11,8 @@ import dataclasses
 
 import numpy as np
 
-from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions
-from ._problem import Problem, _at_key_points
+from . import _conform as conform, _curves as curves_mod, _fit as fit, _quality as quality, _regions as regions
+from ._problem import Problem
 from ._mesh import Mesh, radius_ratios_host
 from ._records import SolveRecord
 from ._result import LastSolve, MeshResult
@@ -39,7 +39,8 @@ def stage1(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
 def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
     """Rounds of (crossing search, solve of f1 + f2 + w3n f3, flips that keep the chains),
     the box corners and the crowded key points fixed (with ``Stage2Options.slide``, also
-    the domain's corners, its other seeded vertices sliding along it: ``_curve_vertices``), until the crossings repeat, f3 falls by less than
+    the domain's corners, its other seeded vertices sliding along it, ``_curve_vertices``),
+    until the crossings repeat, f3 falls by less than
     ``1 - f3_decrease`` in a round, a solve fails, or ``max_rounds``.
 
     Each solve stops when its last ``SolveOptions.window`` accepted steps lowered the energy
@@ -63,7 +64,8 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
             w3n = fit.normalised_weight(w3, f3_start, opt.energy.w3_offset)  # eqs. 5-19, 5-20
         slide = _curve_slide(problem, state, sliding)
         state, record = inner_solve(problem, state, "stage2", rnd, (w1, w2, w3n), polys, slide=slide,
-                                    budget=opt.stage2.round_max_steps, ftol=opt.stage2.round_ftol, precondition=opt.stage2.precondition)
+                                    limits=(opt.stage2.round_max_steps, opt.stage2.round_ftol),
+                                    precondition=opt.stage2.precondition)
         records.append(record)
         f3_new = fit.fit_energy_host(problem.to_solver(state.points), polys)
         if not record.result.usable:
@@ -94,7 +96,7 @@ def _curve_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, dic
     y = problem.to_solver(state.points)
     tol = 1e-9 * float(np.ptp(y, axis=0).max())
     free = np.asarray(state.fixed) & ~problem.corners
-    key = _at_key_points(state.points, problem.curves)
+    key = _on_key_points(state.points, problem.curves)
     for k, curve in enumerate(problem.curves):
         if mode == "domain" and curve is not problem.domain:
             continue
@@ -102,6 +104,18 @@ def _curve_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, dic
         held |= on & key
         chains[curve.label(k)] = np.flatnonzero(on & ~key & ~held)
     return held, chains
+
+
+def _on_key_points(points: np.ndarray, curves) -> np.ndarray:
+    """``(n,)`` the vertices exactly on a key point of the curves (corners, ends, junctions)."""
+    from scipy.spatial import cKDTree
+
+    mask = np.zeros(len(points), bool)
+    keys = np.unique(curves_mod.key_points(curves), axis=0)
+    if len(keys):
+        d, k = cKDTree(points).query(keys)
+        mask[k[d <= 1e-9 * float(np.ptp(points, axis=0).max())]] = True
+    return mask
 
 
 def _curve_slide(problem: Problem, state: MeshState, chains: dict[str, np.ndarray]) -> dict | None:

@@ -143,14 +143,13 @@ def inner_solve(
     *,
     slide: dict | None = None,
     hold_guard: float | None = None,
-    budget: int | None = None,
-    ftol: float | None = None,
+    limits: tuple[int | None, float | None] = (None, None),
     precondition: bool = False,
 ) -> tuple[MeshState, SolveRecord]:
     """One inner solve from ``state``: its ``fixed`` vertices held, ``slide``'s vertices on
     their curves, f1, f2 and the floor over ``state.inside`` (None: every triangle), the
-    weights (w1, w2, w3) of eq. 5-18a; ``budget`` steps at most (None: the solve options');
-    ``ftol``: the convergence test's (`_solvers.solve`; None: the solve options');
+    weights (w1, w2, w3) of eq. 5-18a; ``limits``: (step budget, ftol of the energy test,
+    `_solvers.solve`), None: the solve options';
     ``precondition``: in per-vertex Hessian-block variables (``_block_frame``; their
     (n, 2, 2) frame is a second compiled solve, so the default path stays as it was).
     Returns the new state and the solve's record."""
@@ -172,7 +171,7 @@ def inner_solve(
 
     s = problem.options.solve
     out = solve(energy_parts(problem.modes), y0, args, problem.solver, progress=progress, every=s.progress_every, restarts=s.restarts,
-                budget=budget, ftol=ftol)
+                budget=limits[0], ftol=limits[1])
     y_end, result = np.asarray(_jit_positions(out.y, frame)), RESULTS(out.result)
     if not bool(np.all(signed_areas_host(y_end, state.triangles) > 0)):
         # The guard should make this impossible; never hand back a tangled mesh.
