@@ -11,7 +11,8 @@ import dataclasses
 
 import numpy as np
 
-from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions, _topology as topology
+from . import _conform as conform, _curves as curves_mod, _fit as fit, _quality as quality, _regions as regions
+from . import _topology as topology
 from ._problem import Problem
 from ._mesh import Mesh, radius_ratios_host
 from ._records import SolveRecord
@@ -38,13 +39,20 @@ def stage1(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
 
 def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
     """Rounds of (crossing search, solve of f1 + f2 + w3n f3, flips that keep the chains),
-    only the box corners fixed, until the crossings repeat, f3 stops falling, a solve
-    fails, or ``max_rounds``."""
+    the box corners and the crowded key points fixed (with ``Stage2Options.slide``, also
+    the domain's corners, its other seeded vertices sliding along it, ``_curve_vertices``),
+    until the crossings repeat, f3 falls by less than
+    ``1 - f3_decrease`` in a round, a solve fails, or ``max_rounds``.
+
+    Each solve stops when its last ``SolveOptions.window`` accepted steps lowered the energy
+    by at most ``Stage2Options.round_ftol`` of it (stopped_by "energy"), on optimistix's
+    Cauchy test on y and f ("tolerances"), or at ``round_max_steps`` ("budget")."""
     if not problem.with_fit:
         return state, []
     opt = problem.options
     w1, w2, w3 = opt.energy.weights
-    state = state.replace(fixed=problem.corners | problem.key_fixed)
+    held, sliding = _curve_vertices(problem, state)
+    state = state.replace(fixed=problem.corners | problem.key_fixed | held)
     records: Records = []
     signature, w3n, f3_prev = None, None, np.inf
     for rnd in range(opt.stage2.max_rounds):
@@ -55,8 +63,10 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
         if w3n is None:
             f3_start = fit.fit_energy_host(problem.to_solver(state.points), polys)
             w3n = fit.normalised_weight(w3, f3_start, opt.energy.w3_offset)  # eqs. 5-19, 5-20
-        state, record = inner_solve(problem, state, "stage2", rnd, (w1, w2, w3n), polys,
-                                    budget=opt.stage2.round_max_steps, precondition=opt.stage2.precondition and rnd == 0)
+        slide = _curve_slide(problem, state, sliding)
+        state, record = inner_solve(problem, state, "stage2", rnd, (w1, w2, w3n), polys, slide=slide,
+                                    limits=(opt.stage2.round_max_steps, opt.stage2.round_ftol),
+                                    precondition=opt.stage2.precondition)
         records.append(record)
         f3_new = fit.fit_energy_host(problem.to_solver(state.points), polys)
         if not record.result.usable:
@@ -66,6 +76,57 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
             break
         f3_prev = f3_new
     return state, records
+
+
+def _curve_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``(held (n,), chains)``: of the vertices stage 1 held on the curves (``initial_mesh``
+    seeds them there with ``on_curves``), those on key points (corners, junctions, ends),
+    which stage 2 holds, and per curve the others, which slide along it
+    (``Stage2Options.slide``: the domain curve's, every curve's, or none).
+
+    Freed, the domain's drifted up to 0.66 scl off its curve in round 0 (model2), into the
+    padding's large triangles, where round 0's polygons (found before it) no longer
+    describe the fit: round 1 then started from an f3 1e4-1e5 times round 0's end (issue
+    18). Letting the lone corners slide too (the snap finds them again) brought that back
+    in part (11-64 times on model1 and zigzag_smooth), for the same quality."""
+    n = len(state.points)
+    mode = problem.options.stage2.slide
+    held, chains = np.zeros(n, bool), {}
+    if mode == "off":
+        return held, chains
+    y = problem.to_solver(state.points)
+    tol = 1e-9 * float(np.ptp(y, axis=0).max())
+    free = np.asarray(state.fixed) & ~problem.corners
+    key = _on_key_points(state.points, problem.curves)
+    for k, curve in enumerate(problem.curves):
+        if mode == "domain" and curve is not problem.domain:
+            continue
+        on = free & (problem.scaled_curves[k].project(y).distance <= tol)
+        held |= on & key
+        chains[curve.label(k)] = np.flatnonzero(on & ~key & ~held)
+    return held, chains
+
+
+def _on_key_points(points: np.ndarray, curves) -> np.ndarray:
+    """``(n,)`` the vertices exactly on a key point of the curves (corners, ends, junctions)."""
+    from scipy.spatial import cKDTree
+
+    mask = np.zeros(len(points), bool)
+    keys = np.unique(curves_mod.key_points(curves), axis=0)
+    if len(keys):
+        d, k = cKDTree(points).query(keys)
+        mask[k[d <= 1e-9 * float(np.ptp(points, axis=0).max())]] = True
+    return mask
+
+
+def _curve_slide(problem: Problem, state: MeshState, chains: dict[str, np.ndarray]) -> dict | None:
+    """The slide parameters (``conform.slide_parameters``) of the chains' vertices, or None."""
+    if not any(len(c) for c in chains.values()):
+        return None
+    sliding = np.zeros(len(state.points), bool)
+    for c in chains.values():
+        sliding[c] = True
+    return conform.slide_parameters(problem.to_solver(state.points), problem.scaled_curves, chains, sliding)
 
 
 def snap(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
