@@ -33,8 +33,10 @@ from ._gaps import limit_gaps
 from ._options import Options
 from ._polygons import Polygons, curve_polygons
 from ._relax_jax import (
-    curve_knots, hessian_solve, key_positions, newton_solve, points_energy, relax_energy, relaxed_positions, scl_grid,
+    block_preconditioner, curve_knots, hessian_solve, key_positions, newton_solve, points_energy, precondition,
+    relax_energy, relaxed_positions, scaled_energy, scl_grid, vertex_blocks,
 )
+from ._preconditioner import vertex_colours
 from ._sizing import size_field
 
 __all__ = ["RelaxTopology", "relax_topology", "relax"]
@@ -67,6 +69,8 @@ class RelaxTopology:
         closed, sizes: per curve, closed or not and its number of points.
         rounds: the active-set rounds ``relax_topology`` took; ``steps``: per round, its
             (L-BFGS steps, Newton steps, CG iterations).
+        colours: ``(n,)`` a vertex colouring, no two vertices of a triangle alike (the
+            Hessian blocks of the preconditioner, ``_relax_jax.vertex_blocks``).
     """
 
     points: Float[np.ndarray, "n 2"]
@@ -95,6 +99,7 @@ class RelaxTopology:
     sizes: tuple[int, ...]
     rounds: int = 0
     steps: tuple = ()
+    colours: Int[np.ndarray, " n"] | None = None
 
 
 def _last_polish(result) -> object:
@@ -121,7 +126,7 @@ def _free_and_scale(mesh, mask, fixed, scale: float) -> tuple[np.ndarray, np.nda
 
 
 def relax_topology(result, model, curves: Sequence[Curve], *, scaleref, options: Options = Options(),
-                   max_rounds: int = 12) -> RelaxTopology:
+                   max_rounds: int = 12, precondition: bool = True) -> RelaxTopology:
     """The discrete structure ``relax`` keeps, from a ``MeshResult`` of ``mesh_model`` /
     ``optimize`` and the inputs it was made with (host driver). Build it once at the
     unperturbed inputs and pass it to every ``relax`` call that should share it (finite
@@ -132,10 +137,13 @@ def relax_topology(result, model, curves: Sequence[Curve], *, scaleref, options:
     vertex pressing on its segment's end on to the next segment, or pin it on that curve
     point (a kink minimum, where its position is not differentiable in s: it then follows
     the point), until no vertex moves; the last round's minimiser is the warm start.
+    Each round's L-BFGS runs in the variables of the block-Jacobi change of variables at
+    its start, and Newton's CG is preconditioned by the same blocks (``precondition=False``:
+    neither, for comparison).
     """
     curves = list(curves)
     topo = _structure(result, curves, model, scaleref, options)
-    st = _static(topo, model, options, 1e-9, 20_000)
+    st = dataclasses.replace(_static(topo, model, options, 1e-9, 20_000), precondition=bool(precondition))
     cps = tuple(jnp.asarray(c.points) for c in curves)
     knots, knot_xy, _, _ = (np.asarray(a) for a in curve_knots(cps, topo.closed, topo.scale))
     start, _ = slide.knot_layout(curves)
@@ -197,6 +205,7 @@ def _structure(result, curves: list[Curve], model, scaleref, options: Options) -
         slide_pin=np.zeros(len(index), bool), key_index=key_index, key_point=key_point, key_junction=key_junction,
         polygons=polys, node_a=node_a, node_b=node_b, weights=tuple(record.weights),
         q_guard=float(record.q_guard), size_cap=cap, gap_floor=floor, closed=closed, sizes=sizes,
+        colours=vertex_colours(mesh.triangles, mesh.n_points),
     )
 
 
@@ -242,6 +251,7 @@ class _Static:
     newton: int = 30
     cg_rtol: float = 1e-10
     cg_steps: int = 20_000
+    precondition: bool = True  # the block-Jacobi preconditioner (``_preconditioned``); False: plain CG, L-BFGS on y
 
 
 def _arrays(topo: RelaxTopology) -> dict:
@@ -251,6 +261,9 @@ def _arrays(topo: RelaxTopology) -> dict:
     out = {k: jnp.asarray(getattr(topo, k)) for k in names}
     out["polygons"] = jax.tree.map(jnp.asarray, topo.polygons)
     out["q_guard"] = jnp.asarray(topo.q_guard)
+    colours = topo.colours if topo.colours is not None else vertex_colours(topo.triangles, len(topo.points))
+    out["colour_xy"], out["colour_s"] = jnp.asarray(colours[topo.free]), jnp.asarray(colours[topo.slide_index])
+    out["n_colours"] = jnp.asarray(int(colours.max(initial=-1)) + 1)
     return out
 
 
@@ -284,9 +297,21 @@ def _problem(t: dict, vp, curve_points, scaleref, weights, st: _Static):
     return y0, (frame, t["triangles"], t["mask"], size, polygons, w)
 
 
-def _newton(y, args, t: dict, st: _Static):
+def _preconditioned(y, args, t: dict, st: _Static):
+    """The block-Jacobi preconditioner at y (``vertex_blocks``, ``block_preconditioner``),
+    or None (``st.precondition`` off). Traced."""
+    if not st.precondition:
+        return None
+    return block_preconditioner(vertex_blocks(y, args, t["colour_xy"], t["colour_s"], t["n_colours"]))
+
+
+def _inverse(pre):
+    return None if pre is None else (lambda r: precondition(pre, r, -1.0))
+
+
+def _newton(y, args, t: dict, st: _Static, pre=None):
     gtol = st.tol / jnp.sum(t["mask"])  # |dE/dy| of one vertex goes as 1 / m (f1, f2 are means)
-    return newton_solve(y, args, st.newton, gtol, st.cg_rtol, st.cg_steps)
+    return newton_solve(y, args, st.newton, gtol, st.cg_rtol, st.cg_steps, _inverse(pre))
 
 
 @functools.partial(jax.jit, static_argnames=("st",))
@@ -296,8 +321,15 @@ def _base_solve(t: dict, vp, curve_points, scaleref, weights, st: _Static):
     (L-BFGS steps, Newton steps, CG iterations))``."""
     y0, args = _problem(t, vp, curve_points, scaleref, weights, st)
     solver = optx.LBFGS(rtol=1e-10, atol=1e-10, history_length=st.history)
-    sol = optx.minimise(relax_energy, solver, y0, args, max_steps=st.max_steps, throw=False)
-    y, k, cg, _ = _newton(sol.value, args, t, st)
+    pre = _preconditioned(y0, args, t, st)  # at the start: held for L-BFGS and Newton
+    if pre is None:
+        sol = optx.minimise(relax_energy, solver, y0, args, max_steps=st.max_steps, throw=False)
+        y_lbfgs = sol.value
+    else:  # in z = M^1/2 y: the blocks about the identity
+        sol = optx.minimise(scaled_energy, solver, precondition(pre, y0, 0.5), (args, pre), max_steps=st.max_steps,
+                            throw=False)
+        y_lbfgs = precondition(pre, sol.value, -0.5)
+    y, k, cg, _ = _newton(y_lbfgs, args, t, st, pre)
     points = relaxed_positions(y, args[0])
     return y, points, jax.grad(points_energy)(points, args)[t["slide_index"]], (sol.stats["num_steps"], k, cg)
 
@@ -319,7 +351,8 @@ def _implicit(st: _Static):
         y, inputs = primals
         _, rhs = jax.jvp(lambda inp: jax.grad(relax_energy)(y, _problem(*inp, st)[1]), (inputs,), (tangents[1],))
         args = _problem(*inputs, st)[1]
-        return y, hessian_solve(y, args, jax.tree.map(jnp.negative, rhs), st.cg_rtol, st.cg_steps)
+        pre = _preconditioned(y, args, inputs[0], st)
+        return y, hessian_solve(y, args, jax.tree.map(jnp.negative, rhs), st.cg_rtol, st.cg_steps, _inverse(pre))
 
     return root
 
@@ -333,7 +366,7 @@ def _relax_traced(t: dict, vp, curve_points, scaleref, weights, st: _Static):
     # inputs), not differentiated; then dy*/dtheta = -H^-1 d2E/dy dtheta (``_implicit``):
     # H at a minimum is symmetric positive definite (the fixed vertices are no
     # variables), and only Hessian-vector products are formed, never H.
-    y1, steps, cg, stationary = jax.lax.stop_gradient(_newton(y0, frozen, t, st))
+    y1, steps, cg, stationary = jax.lax.stop_gradient(_newton(y0, frozen, t, st, _preconditioned(y0, frozen, t, st)))
     root = _implicit(st)(y1, (t, vp, curve_points, scaleref, weights))
     points = relaxed_positions(root, args[0]) * st.scale
     return points[t["trimmed"]], stationary, (steps, cg), jax.lax.stop_gradient(root[1])
@@ -358,6 +391,7 @@ def relax(
     tol: float = 1e-9,
     max_steps: int = 30,
     info: bool = False,
+    precondition: bool = True,
 ):
     """The mesh's vertices as a differentiable function of the model, the curves, scaleref
     and the weights: the last polish solve of ``mesh_model`` / ``optimize`` re-run, pure JAX.
@@ -387,6 +421,9 @@ def relax(
         max_steps: at most this many Newton steps.
         info: also return ``(max |dE/dy|, (Newton steps, CG iterations), s)`` of the
             solve (s: the sliding vertices' arc lengths, solver units).
+        precondition: CG (Newton's and the derivative's) preconditioned by each
+            variable's exact diagonal Hessian block (``_relax_jax.vertex_blocks``); False:
+            plain CG. The result is the same to the solve's tolerance.
 
     Limits: the derivative is that of the relaxed vertices for the given topology.
     Triangles, the inside-domain mask, which vertex slides on which curve and the
@@ -406,7 +443,8 @@ def relax(
         topology = relax_topology(result, model, curves, scaleref=scaleref, options=options)
     if tuple(c.closed for c in curves) != topology.closed or tuple(len(c.points) for c in curves) != topology.sizes:
         raise MeshoptError("the curves differ in number, closedness or point count from those of the topology")
-    st = dataclasses.replace(_static(topology, model, options, tol, 0), newton=int(max_steps))
+    st = dataclasses.replace(_static(topology, model, options, tol, 0), newton=int(max_steps),
+                             precondition=bool(precondition))
     w = jnp.asarray(topology.weights if weights is None else weights, dtype=jnp.float64)
     points, gnorm, steps, s = _relax_traced(_arrays(topology), model.vp, tuple(c.points for c in curves),
                                          jnp.asarray(scaleref, jnp.float64), w, st)

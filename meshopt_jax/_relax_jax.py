@@ -20,7 +20,8 @@ from . import _energies as energies, _fit as fit, _geometry as geometry, _sizing
 from ._energy import floor_penalty
 
 __all__ = ["scl_grid", "curve_knots", "key_positions", "relaxed_positions", "points_energy", "relax_energy",
-           "newton_solve", "hessian_solve", "conjugate_gradient", "vertex_gradient_norm"]
+           "newton_solve", "hessian_solve", "conjugate_gradient", "vertex_gradient_norm", "vertex_blocks",
+           "block_preconditioner", "precondition", "scaled_energy"]
 
 
 
@@ -146,39 +147,129 @@ def _dot(a, b) -> Float[Array, ""]:
     return sum(jnp.vdot(u, v) for u, v in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
 
 
-def conjugate_gradient(matvec, b, rtol: float, max_steps: int):
-    """CG for a symmetric positive definite ``matvec`` until |r| <= rtol |b| (2-norms over
-    the pytree; lineax's CG tests each component against its own |b_i| instead, which a
-    component with b_i = 0, a pinned s, ends at the first step). Returns ``(x, steps)``. Traced."""
-    tol2 = jnp.square(rtol) * _dot(b, b)
+def conjugate_gradient(matvec, b, rtol: float, max_steps: int, precond=None):
+    """Preconditioned CG for a symmetric positive definite ``matvec`` until |r| <= rtol |b|
+    (2-norms over the pytree, whatever the preconditioner; lineax's CG tests each
+    component against its own |b_i| instead, which a component with b_i = 0, a pinned s,
+    ends at the first step). ``precond``: r -> M^-1 r, SPD (``block_preconditioner``);
+    None for plain CG. Returns ``(x, steps)``. Traced."""
+    precond = precond or (lambda r: r)
+    bb = _dot(b, b)
+    tol2 = jnp.square(rtol) * bb
     x = jax.tree.map(jnp.zeros_like, b)
+    z = precond(b)
 
     def body(c):
-        x, r, p, rr, k = c
+        x, r, p, rz, _, k = c
         ap = matvec(p)
-        alpha = rr / _dot(p, ap)
+        alpha = rz / _dot(p, ap)
         x = jax.tree.map(lambda u, v: u + alpha * v, x, p)
         r = jax.tree.map(lambda u, v: u - alpha * v, r, ap)
-        new = _dot(r, r)
-        p = jax.tree.map(lambda u, v: u + (new / rr) * v, r, p)
-        return x, r, p, new, k + 1
+        z = precond(r)
+        new = _dot(r, z)
+        p = jax.tree.map(lambda u, v: u + (new / rz) * v, z, p)
+        return x, r, p, new, _dot(r, r), k + 1
 
-    x, _, _, _, k = jax.lax.while_loop(lambda c: (c[3] > tol2) & (c[4] < max_steps), body, (x, b, b, _dot(b, b), 0))
+    x, *_, k = jax.lax.while_loop(lambda c: (c[4] > tol2) & (c[5] < max_steps), body, (x, b, z, _dot(b, z), bb, 0))
     return x, k
 
 
-def hessian_solve(y, args, b, rtol: float, max_steps: int):
-    """H^-1 b at y by CG on Hessian-vector products (forward over reverse), transposable
-    (``lax.custom_linear_solve``, H symmetric), so that reverse mode runs through it. Traced."""
+def vertex_blocks(y, args, colour_xy: Int[Array, " f"], colour_s: Int[Array, " k"], n_colours):
+    """Each variable group's diagonal block of the Hessian of ``relax_energy`` at y: ``(f,
+    2, 2)`` for the free vertices' xy, ``(k,)`` for the sliding vertices' s (traced).
+
+    2 Hessian-vector products per colour of a vertex colouring in which no two vertices of
+    a colour share a triangle (``_preconditioner.vertex_colours`` on the mesh): f1, f2 and
+    the floor are sums over triangles, so a product with the unit vectors of one colour's
+    vertices returns each one's own block, up to the root means' rank-one coupling and
+    f3's polygons spanning several triangles (the clamp of ``block_preconditioner``
+    absorbs both)."""
     grad = jax.grad(relax_energy)
     hvp = lambda v: jax.jvp(lambda u: grad(u, args), (y,), (v,))[1]
-    return jax.lax.custom_linear_solve(hvp, b, lambda mv, r: conjugate_gradient(mv, r, rtol, max_steps)[0],
+    xy, s = y
+
+    def body(c, acc):
+        on, on_s = (colour_xy == c)[:, None], colour_s == c
+        cols = []
+        for d in range(2):
+            v = (jnp.where(on, jnp.eye(2, dtype=xy.dtype)[d], 0.0), jnp.where(on_s & (d == 0), 1.0, 0.0))
+            cols.append(hvp(v))
+        bxy = jnp.where(on[..., None], jnp.stack([cols[0][0], cols[1][0]], axis=2), 0.0)  # [:, i, d] = H[(v, i), (v, d)]
+        return acc[0] + bxy, acc[1] + jnp.where(on_s, cols[0][1], 0.0)
+
+    return jax.lax.fori_loop(0, n_colours, body, (jnp.zeros((xy.shape[0], 2, 2), xy.dtype), jnp.zeros_like(s)))
+
+
+def _clamped_eig(blocks: Float[Array, "f 2 2"], floor: float):
+    """Eigen-decomposition of the symmetrised 2x2 blocks (closed form), eigenvalues
+    clamped to at least ``floor`` times the median block's mean eigenvalue."""
+    a, b, d = blocks[:, 0, 0], 0.5 * (blocks[:, 0, 1] + blocks[:, 1, 0]), blocks[:, 1, 1]
+    mean, half = 0.5 * (a + d), jnp.sqrt(jnp.square(0.5 * (a - d)) + jnp.square(b))
+    lam = jnp.stack([mean - half, mean + half], axis=1)  # (f, 2) ascending
+    theta = 0.5 * jnp.arctan2(2.0 * b, a - d)  # the larger eigenvalue's direction
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    vec = jnp.stack([jnp.stack([-s, c], axis=1), jnp.stack([c, s], axis=1)], axis=2)  # (f, 2, 2) columns
+    return jnp.maximum(lam, _floor_of(mean, floor)), vec
+
+
+def _floor_of(values, floor: float):
+    typical = jnp.median(values) if values.size else jnp.ones(())
+    typical = jnp.where(jnp.isfinite(typical) & (typical > 0), typical, 1.0)
+    return floor * typical
+
+
+def block_preconditioner(blocks, floor: float = 0.05):
+    """From ``vertex_blocks``: ``pre = (vec (f, 2, 2), lam (f, 2), hs (k,))``, the blocks'
+    eigen-decomposition with eigenvalues clamped to ``floor`` times the median's (xy and s
+    each against their own: their units differ by the vertex scale), so that M is SPD
+    even where a block is flat, indefinite, or polluted by the couplings
+    ``vertex_blocks`` cannot separate. ``precondition(pre, z, e)`` applies M^e. Traced;
+    the blocks are held constant (no derivative flows through a preconditioner)."""
+    bxy, bs = jax.lax.stop_gradient(blocks)
+    lam, vec = _clamped_eig(bxy, floor)
+    hs = jnp.maximum(bs, _floor_of(bs, floor))
+    ok = jnp.all(jnp.isfinite(lam), axis=1)
+    lam = jnp.where(ok[:, None], lam, 1.0)
+    vec = jnp.where(ok[:, None, None], vec, jnp.eye(2, dtype=vec.dtype))
+    return vec, lam, jnp.where(jnp.isfinite(hs), hs, 1.0)
+
+
+def precondition(pre, z, e: float):
+    """M^e z for the block matrix M of ``block_preconditioner`` (e = -1: the CG
+    preconditioner; e = -1/2: the change of variables under which every block is about
+    the identity)."""
+    vec, lam, hs = pre
+    return jnp.einsum("fij,fj,fkj,fk->fi", vec, lam**e, vec, z[0]), z[1] * hs**e
+
+
+def scaled_energy(z, zargs) -> Float[Array, ""]:
+    """``relax_energy`` at y = M^-1/2 z, ``zargs = (args, pre)``: L-BFGS's variables, in
+    which the Hessian's diagonal blocks are about the identity (its initial inverse
+    Hessian guess), so stiff vertices (next to a curve: f3 is a sum, f1 and f2 means) and
+    soft ones move at one pace. Not shifted by the start: optimistix's stopping test is
+    relative to |z| (z = 0 at the start would leave only its atol). Module-level
+    (optimistix's adjoint)."""
+    args, pre = zargs
+    return relax_energy(precondition(pre, z, -0.5), args)
+
+
+def hessian_solve(y, args, b, rtol: float, max_steps: int, precond=None):
+    """H^-1 b at y by (preconditioned) CG on Hessian-vector products (forward over
+    reverse), transposable (``lax.custom_linear_solve``, H symmetric), so that reverse
+    mode runs through it. Traced."""
+    grad = jax.grad(relax_energy)
+    hvp = lambda v: jax.jvp(lambda u: grad(u, args), (y,), (v,))[1]
+    return jax.lax.custom_linear_solve(hvp, b, lambda mv, r: conjugate_gradient(mv, r, rtol, max_steps, precond)[0],
                                        symmetric=True)
 
 
-def newton_solve(y, args, max_steps: int, gtol, cg_rtol: float = 1e-10, cg_steps: int = 20_000):
+_ROUNDING = 1e-14  # relative: a sum of ~1e4 triangle terms in float64 rounds to ~1e-15 of itself
+
+
+def newton_solve(y, args, max_steps: int, gtol, cg_rtol: float = 1e-10, cg_steps: int = 20_000, precond=None):
     """Damped Newton from ``y`` until max |dE/dy| <= ``gtol`` or ``max_steps`` steps;
-    H^-1 g by CG on Hessian-vector products (H is never formed). Returns ``(y, steps,
+    H^-1 g by CG on Hessian-vector products (H is never formed), preconditioned by
+    ``precond`` (r -> M^-1 r, held over the steps). Returns ``(y, steps,
     CG iterations, max |dE/dy|)`` (the last at the final y once converged). Traced.
 
     Each step halves its length (up to 12 times) until the energy falls; one that never
@@ -197,15 +288,19 @@ def newton_solve(y, args, max_steps: int, gtol, cg_rtol: float = 1e-10, cg_steps
         gmax = jnp.max(jnp.abs(jnp.concatenate([g[0].ravel(), g[1]])))
         done = gmax <= gtol
         hvp = lambda v: jax.jvp(lambda u: grad(u, args), (y,), (v,))[1]
-        d, n_cg = conjugate_gradient(hvp, jax.tree.map(lambda a: jnp.where(done, 0.0, a), g), cg_rtol, cg_steps)
+        d, n_cg = conjugate_gradient(hvp, jax.tree.map(lambda a: jnp.where(done, 0.0, a), g), cg_rtol, cg_steps, precond)
         d = jax.tree.map(lambda a: jnp.where(jnp.all(jnp.isfinite(a)), a, 0.0), d)
         trial = lambda a: jax.tree.map(lambda u, v: u - a * v, y, d)
 
         def shorter(c):  # do-while: the first pass tries the full step
             return c[0] + 1, 0.5 * c[1], relax_energy(trial(0.5 * c[1]), args)
 
-        n, a, e_new = jax.lax.while_loop(lambda c: (c[0] < 13) & ~(c[2] <= e), shorter, (0, 2.0, jnp.inf))
-        ok = e_new <= e
+        # "falls" up to E's rounding: from a converged L-BFGS (preconditioned, model2 at 3x
+        # its scaleref: |dE/dy| 6e-9, 1.5e3 gtol) the Newton step's decrease is below it,
+        # and a strict test rejected every step there
+        level = e + _ROUNDING * jnp.abs(e)
+        n, a, e_new = jax.lax.while_loop(lambda c: (c[0] < 13) & ~(c[2] <= level), shorter, (0, 2.0, jnp.inf))
+        ok = e_new <= level
         new = jax.tree.map(lambda u, v: jnp.where(ok, u, v), trial(a), y)
         return new, jnp.where(ok, e_new, e), k + 1, cg + n_cg, ok & ~done, gmax
 
