@@ -336,22 +336,22 @@ def _base_solve(t: dict, vp, curve_points, scaleref, weights, st: _Static):
 
 @functools.lru_cache(maxsize=16)
 def _implicit(st: _Static):
-    """``root(y, inputs) = y`` with the implicit function theorem's derivative (traced):
-    y is the minimiser of ``relax_energy`` at ``inputs = (t, vp, curve_points, scaleref,
-    weights)``, so dy = -H^-1 (d2E / dy dinputs) dinputs, H^-1 by CG (``hessian_solve``,
-    transposable: reverse mode solves with H once more). Any tangent of y itself is
-    ignored (it comes from a search that is not differentiated)."""
+    """``root(y, pre, inputs) = y`` with the implicit function theorem's derivative
+    (traced): y is the minimiser of ``relax_energy`` at ``inputs = (t, vp, curve_points,
+    scaleref, weights)``, so dy = -H^-1 (d2E / dy dinputs) dinputs, H^-1 by CG
+    (``hessian_solve``, transposable: reverse mode solves with H once more) preconditioned
+    by ``pre`` (the forward solve's: one less copy of the block products to compile). Any
+    tangent of y or pre is ignored (they come from a search that is not differentiated)."""
 
     @jax.custom_jvp
-    def root(y, inputs):
+    def root(y, pre, inputs):
         return y
 
     @root.defjvp
     def root_jvp(primals, tangents):
-        y, inputs = primals
-        _, rhs = jax.jvp(lambda inp: jax.grad(relax_energy)(y, _problem(*inp, st)[1]), (inputs,), (tangents[1],))
+        y, pre, inputs = primals
+        _, rhs = jax.jvp(lambda inp: jax.grad(relax_energy)(y, _problem(*inp, st)[1]), (inputs,), (tangents[2],))
         args = _problem(*inputs, st)[1]
-        pre = _preconditioned(y, args, inputs[0], st)
         return y, hessian_solve(y, args, jax.tree.map(jnp.negative, rhs), st.cg_rtol, st.cg_steps, _inverse(pre))
 
     return root
@@ -366,8 +366,9 @@ def _relax_traced(t: dict, vp, curve_points, scaleref, weights, st: _Static):
     # inputs), not differentiated; then dy*/dtheta = -H^-1 d2E/dy dtheta (``_implicit``):
     # H at a minimum is symmetric positive definite (the fixed vertices are no
     # variables), and only Hessian-vector products are formed, never H.
-    y1, steps, cg, stationary = jax.lax.stop_gradient(_newton(y0, frozen, t, st, _preconditioned(y0, frozen, t, st)))
-    root = _implicit(st)(y1, (t, vp, curve_points, scaleref, weights))
+    pre = _preconditioned(y0, frozen, t, st)  # at the start, held for Newton and the derivative
+    y1, steps, cg, stationary = jax.lax.stop_gradient(_newton(y0, frozen, t, st, pre))
+    root = _implicit(st)(y1, pre, (t, vp, curve_points, scaleref, weights))
     points = relaxed_positions(root, args[0]) * st.scale
     return points[t["trimmed"]], stationary, (steps, cg), jax.lax.stop_gradient(root[1])
 

@@ -188,16 +188,15 @@ def vertex_blocks(y, args, colour_xy: Int[Array, " f"], colour_s: Int[Array, " k
     hvp = lambda v: jax.jvp(lambda u: grad(u, args), (y,), (v,))[1]
     xy, s = y
 
-    def body(c, acc):
-        on, on_s = (colour_xy == c)[:, None], colour_s == c
-        cols = []
-        for d in range(2):
-            v = (jnp.where(on, jnp.eye(2, dtype=xy.dtype)[d], 0.0), jnp.where(on_s & (d == 0), 1.0, 0.0))
-            cols.append(hvp(v))
-        bxy = jnp.where(on[..., None], jnp.stack([cols[0][0], cols[1][0]], axis=2), 0.0)  # [:, i, d] = H[(v, i), (v, d)]
-        return acc[0] + bxy, acc[1] + jnp.where(on_s, cols[0][1], 0.0)
+    def body(i, acc):  # one product per pass (each copy in the graph is compiled: ~10 s measured)
+        c, d = i // 2, i % 2
+        on, on_s = (colour_xy == c)[:, None], (colour_s == c) & (d == 0)
+        unit = jnp.where(d == 0, jnp.eye(2, dtype=xy.dtype)[0], jnp.eye(2, dtype=xy.dtype)[1])  # (2,)
+        h = hvp((jnp.where(on, unit, 0.0), jnp.where(on_s, 1.0, 0.0)))
+        bxy = jnp.where(on[..., None], h[0][:, :, None] * unit[None, None, :], 0.0)  # [:, i, d] = H[(v, i), (v, d)]
+        return acc[0] + bxy, acc[1] + jnp.where(on_s, h[1], 0.0)
 
-    return jax.lax.fori_loop(0, n_colours, body, (jnp.zeros((xy.shape[0], 2, 2), xy.dtype), jnp.zeros_like(s)))
+    return jax.lax.fori_loop(0, 2 * n_colours, body, (jnp.zeros((xy.shape[0], 2, 2), xy.dtype), jnp.zeros_like(s)))
 
 
 def _clamped_eig(blocks: Float[Array, "f 2 2"], floor: float):
