@@ -161,3 +161,34 @@ def test_vjp_grad_and_jit_agree_with_the_jvp(case):
     assert abs(float(grad) - float(g)) < 1e-10 * abs(float(g)) + 1e-12
     jitted = jax.jit(lambda v: _run(case, scaleref=v))(s)
     np.testing.assert_allclose(np.asarray(jitted), np.asarray(value), atol=1e-9)
+
+
+def test_block_preconditioner_changes_the_iterations_not_the_answer(case):
+    """The block-Jacobi preconditioner (``_relax_jax.vertex_blocks``) against plain CG on
+    one solve H x = b at the minimiser (b random): the same x, in far fewer iterations
+    (here plain CG takes 181; bench_relax at rtol 1e-10: 62 against 320 at 331 triangles,
+    285 against 1,776 at 9,361), and the same
+    derivative of relax."""
+    import dataclasses
+
+    from meshopt_jax._relax import _arrays, _inverse, _preconditioned, _problem, _static
+    from meshopt_jax._relax_jax import conjugate_gradient, relax_energy
+
+    ex, s, result, topo = case
+    t = _arrays(topo)
+    rng = np.random.default_rng(1)
+    b = (jnp.asarray(rng.normal(size=(len(topo.free), 2))), jnp.asarray(rng.normal(size=len(topo.slide_index))))
+    out = {}
+    for pc in (False, True):
+        st = dataclasses.replace(_static(topo, ex.model, mj.Options(), 1e-9, 0), precondition=pc)
+        y, args = _problem(t, ex.model.vp, tuple(jnp.asarray(c.points) for c in ex.curves), jnp.asarray(s),
+                           jnp.asarray(topo.weights), st)
+        grad = jax.grad(relax_energy)
+        hvp = lambda v, y=y, args=args: jax.jvp(lambda u: grad(u, args), (y,), (v,))[1]
+        x, k = conjugate_gradient(hvp, b, 1e-12, 20_000, _inverse(_preconditioned(y, args, t, st)))
+        out[pc] = (np.concatenate([np.ravel(x[0]), x[1]]), int(k))
+    assert _rel(out[True][0], out[False][0]) < 1e-8
+    assert out[True][1] < 0.5 * out[False][1]
+    jv = {pc: jax.jvp(lambda v, pc=pc: relax(result, ex.model, ex.curves, scaleref=v, topology=topo, precondition=pc),
+                      (s,), (1.0,))[1] for pc in (False, True)}
+    assert _rel(jv[True], jv[False]) < 1e-8
