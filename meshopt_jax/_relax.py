@@ -32,10 +32,8 @@ from ._errors import MeshoptError
 from ._gaps import limit_gaps
 from ._options import Options
 from ._polygons import Polygons, curve_polygons
-from ._relax_jax import (
-    block_preconditioner, curve_knots, hessian_solve, key_positions, newton_solve, points_energy, precondition,
-    relax_energy, relaxed_positions, scaled_energy, scl_grid, vertex_blocks,
-)
+from ._relax_jax import block_preconditioner, curve_knots, hessian_solve, key_positions, newton_solve
+from ._relax_jax import points_energy, precondition, relax_energy, relaxed_positions, scaled_energy, scl_grid, vertex_blocks
 from ._preconditioner import vertex_colours
 from ._sizing import size_field
 
@@ -111,9 +109,8 @@ def _last_polish(result) -> object:
 
 
 def _free_and_scale(mesh, mask, fixed, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """The free vertices (not fixed, in a counted triangle: a vertex only in padding
-    triangles has no pull but the guard, so the pipeline never moves it either) and their
-    preconditioner, the mean length of their edges over the scale."""
+    """The free vertices (not fixed, in a counted triangle: one only in padding has no pull
+    but the guard, so the pipeline never moves it) and their mean edge length / scale."""
     tri = mesh.triangles
     counted = np.zeros(mesh.n_points, bool)
     counted[tri[mask > 0].ravel()] = True
