@@ -104,7 +104,7 @@ def measure(mode: str, path: str, precondition: bool) -> dict:
     topo = topos[precondition]
     ex = mj.examples.load("model2")
     tri = jnp.asarray(result.triangles)
-    f = lambda m: relax(result, m, ex.curves, scaleref=s, topology=topo, precondition=precondition)
+    f = lambda m: relax(result, m, ex.curves, scaleref=s, topology=topo)  # topo carries its precondition choice
     quality = lambda m: jnp.mean(jnp.square(1.0 - radius_ratio(corners(f(m), tri))))
 
     def once():

@@ -69,6 +69,9 @@ class RelaxTopology:
             (L-BFGS steps, Newton steps, CG iterations).
         colours: ``(n,)`` a vertex colouring, no two vertices of a triangle alike (the
             Hessian blocks of the preconditioner, ``_relax_jax.vertex_blocks``).
+        precondition: ``relax``'s CG (Newton's and the derivative's) preconditioned by each
+            variable's exact diagonal Hessian block; False: plain CG (the same result to
+            the solve's tolerance), as ``relax_topology(precondition=)`` was asked.
     """
 
     points: Float[np.ndarray, "n 2"]
@@ -98,6 +101,7 @@ class RelaxTopology:
     rounds: int = 0
     steps: tuple = ()
     colours: Int[np.ndarray, " n"] | None = None
+    precondition: bool = True
 
 
 def _last_polish(result) -> object:
@@ -136,11 +140,11 @@ def relax_topology(result, model, curves: Sequence[Curve], *, scaleref, options:
     the point), until no vertex moves; the last round's minimiser is the warm start.
     Each round's L-BFGS runs in the variables of the block-Jacobi change of variables at
     its start, and Newton's CG is preconditioned by the same blocks (``precondition=False``:
-    neither, for comparison).
+    neither, for comparison; ``relax`` on this topology follows the same choice).
     """
     curves = list(curves)
-    topo = _structure(result, curves, model, scaleref, options)
-    st = dataclasses.replace(_static(topo, model, options, 1e-9, 20_000), precondition=bool(precondition))
+    topo = dataclasses.replace(_structure(result, curves, model, scaleref, options), precondition=bool(precondition))
+    st = dataclasses.replace(_static(topo, model, options, 1e-9, 20_000), precondition=topo.precondition)
     cps = tuple(jnp.asarray(c.points) for c in curves)
     knots, knot_xy, _, _ = (np.asarray(a) for a in curve_knots(cps, topo.closed, topo.scale))
     start, _ = slide.knot_layout(curves)
@@ -389,7 +393,6 @@ def relax(
     tol: float = 1e-9,
     max_steps: int = 30,
     info: bool = False,
-    precondition: bool = True,
 ):
     """The mesh's vertices as a differentiable function of the model, the curves, scaleref
     and the weights: the last polish solve of ``mesh_model`` / ``optimize`` re-run, pure JAX.
@@ -419,9 +422,6 @@ def relax(
         max_steps: at most this many Newton steps.
         info: also return ``(max |dE/dy|, (Newton steps, CG iterations), s)`` of the
             solve (s: the sliding vertices' arc lengths, solver units).
-        precondition: CG (Newton's and the derivative's) preconditioned by each
-            variable's exact diagonal Hessian block (``_relax_jax.vertex_blocks``); False:
-            plain CG. The result is the same to the solve's tolerance.
 
     Limits: the derivative is that of the relaxed vertices for the given topology.
     Triangles, the inside-domain mask, which vertex slides on which curve and the
@@ -442,7 +442,7 @@ def relax(
     if tuple(c.closed for c in curves) != topology.closed or tuple(len(c.points) for c in curves) != topology.sizes:
         raise MeshoptError("the curves differ in number, closedness or point count from those of the topology")
     st = dataclasses.replace(_static(topology, model, options, tol, 0), newton=int(max_steps),
-                             precondition=bool(precondition))
+                             precondition=topology.precondition)
     w = jnp.asarray(topology.weights if weights is None else weights, dtype=jnp.float64)
     points, gnorm, steps, s = _relax_traced(_arrays(topology), model.vp, tuple(c.points for c in curves),
                                          jnp.asarray(scaleref, jnp.float64), w, st)

@@ -189,6 +189,7 @@ def test_block_preconditioner_changes_the_iterations_not_the_answer(case):
         out[pc] = (np.concatenate([np.ravel(x[0]), x[1]]), int(k))
     assert _rel(out[True][0], out[False][0]) < 1e-8
     assert out[True][1] < 0.5 * out[False][1]
-    jv = {pc: jax.jvp(lambda v, pc=pc: relax(result, ex.model, ex.curves, scaleref=v, topology=topo, precondition=pc),
+    jv = {pc: jax.jvp(lambda v, pc=pc: relax(result, ex.model, ex.curves, scaleref=v,
+                                                    topology=dataclasses.replace(topo, precondition=pc)),
                       (s,), (1.0,))[1] for pc in (False, True)}
     assert _rel(jv[True], jv[False]) < 1e-8
