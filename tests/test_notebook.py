@@ -1,6 +1,5 @@
-"""Execute notebooks/exact_vs_thesis_gradient.ipynb at its small size; fail if a cell errors."""
+"""Execute the notebooks at their small size; fail if a cell errors."""
 
-import os
 import pathlib
 
 import pytest
@@ -8,21 +7,27 @@ import pytest
 NOTEBOOK = pathlib.Path(__file__).resolve().parent.parent / "notebooks" / "exact_vs_thesis_gradient.ipynb"
 
 
-@pytest.mark.slow
-def test_notebook_runs_small(monkeypatch):
+def _execute_small(path, monkeypatch) -> tuple[list, str]:
+    """Run the notebook at ``path`` at its small size from its folder, as a reader would;
+    returns its code cells' outputs and their printed text."""
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     monkeypatch.setenv("MESHOPT_NOTEBOOK_SMALL", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
-    nb = nbformat.read(NOTEBOOK, as_version=4)
-    # run from the notebooks folder, as a reader would
+    nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
-                                     resources={"metadata": {"path": str(NOTEBOOK.parent)}})
+                                     resources={"metadata": {"path": str(path.parent)}})
     client.execute()  # raises CellExecutionError naming the cell if any cell errors
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
     text = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
     assert "SMALL = True" in text
+    return outputs, text
+
+
+@pytest.mark.slow
+def test_notebook_runs_small(monkeypatch):
+    outputs, _ = _execute_small(NOTEBOOK, monkeypatch)
     # the conclusions cell rendered its computed text
     md = [o["data"]["text/markdown"] for o in outputs if "text/markdown" in o.get("data", {})]
     assert any("Gradient error" in m and "nan to nan" not in m for m in md)
@@ -38,18 +43,7 @@ def test_differentiable_mesh_notebook_runs_small_and_recovers_the_shift(monkeypa
     recovers the horizon's 25 m shift (to 1 cm: measured 8 steps leave ~1e-4 m)."""
     import re
 
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    monkeypatch.setenv("MESHOPT_NOTEBOOK_SMALL", "1")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    nb = nbformat.read(RELAX_NOTEBOOK, as_version=4)
-    client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
-                                     resources={"metadata": {"path": str(RELAX_NOTEBOOK.parent)}})
-    client.execute()
-    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
-    assert not [o for o in outputs if o.get("output_type") == "error"]
-    text = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
-    assert "SMALL = True" in text
-    grad, fd = (float(x) for x in re.search(r"relax (\S+), finite difference (\S+)", text).groups())
+    _, text = _execute_small(RELAX_NOTEBOOK, monkeypatch)
+    grad, fd = (float(x) for x in re.search(r"relax ([-+.e0-9]+), finite difference ([-+.e0-9]+)", text).groups())
     assert abs(grad - fd) < 1e-4 * abs(fd)
     assert float(re.search(r"error (\S+) m after", text).group(1)) < 1e-2

@@ -4,18 +4,7 @@ import pytest
 from meshopt_jax._mesh import interior_edges, radius_ratios_host, signed_areas_host
 from meshopt_jax._topology import collapse_defects, split_edges
 from meshopt_jax._valence import valence_excess
-
-
-def _lattice(n=8):
-    """An equilateral triangulation of a parallelogram of the triangular lattice: (points, triangles)."""
-    i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
-    pts = np.c_[(i + 0.5 * j).ravel(), (np.sqrt(3) / 2 * j).ravel()].astype(float)
-    v = lambda a, b: a * (n + 1) + b  # noqa: E731
-    tri = []
-    for a in range(n):
-        for b in range(n):
-            tri += [[v(a, b), v(a + 1, b), v(a, b + 1)], [v(a + 1, b), v(a + 1, b + 1), v(a, b + 1)]]
-    return pts, np.array(tri)
+from test_valence import _lattice  # the shared equilateral lattice
 
 
 def _hexagon(tri, w):
