@@ -7,12 +7,14 @@ import numpy as np
 
 from ._curves import Curve
 from ._errors import MeshoptError
+from ._features import SHARP
 from ._mesh import Mesh
 
 __all__ = ["SHARP_CORNER", "boundary_check"]
 
-#: a domain corner sharper than this (inside, degrees) may hold a vertex with one triangle
-SHARP_CORNER = 100.0
+#: a domain corner sharper than this (inside, degrees) may hold a vertex with one triangle:
+#: the corner the refine rules give one triangle (`_features.SHARP`, `_corners`)
+SHARP_CORNER = SHARP
 
 
 def boundary_check(mesh: Mesh, domain: Curve, *, sharp: float = SHARP_CORNER) -> dict:
@@ -32,7 +34,7 @@ def boundary_check(mesh: Mesh, domain: Curve, *, sharp: float = SHARP_CORNER) ->
     from ._corners import inside_angles
 
     if not domain.closed:
-        raise MeshoptError(f"boundary_check needs the closed domain curve, got the open {domain._what()}")
+        raise MeshoptError(f"boundary_check needs the closed domain curve, got the open curve {domain.name!r}")
     p = mesh.points
     extent = float(np.ptp(domain.points, axis=0).max())
     out = ~Path(domain.loop_points()).contains_points(p)

@@ -218,7 +218,10 @@ class PolishOptions:
             between its chain neighbours is at most this fraction of the chord (0.02 of a
             chord of two edges is about 0.07 scl, which the polish solve then shortens;
             0.03 took the built-in models' fit to 0.054 scl).
-        defect_rounds: after the flips of the first this many polish rounds, interior valence moves (`_topology`); 0: off.
+        defect_rounds: after the flips of the first this many polish rounds (never after
+            the last: at most ``polish_rounds - 1`` take effect), interior valence moves
+            (`_topology`; their flips trade as ``polish_trade`` after round 0, as
+            ``Stage2Options.flip_trade`` later); 0: off (measured in `_topology`).
     """
 
     snap: bool = True

@@ -40,8 +40,8 @@ def _options(options) -> Options:
 
 def _joined(curves: list[Curve], size: SizeField, options: Options, progress) -> tuple[list[Curve], tuple[Join, ...]]:
     """The curves smoothed (``follow="smooth"``), their near ends joined and, with
-    ``follow="refine"``, the domain's short pieces at sharp corners lengthened within half
-    the curve tolerance (``options.curves``, `_corners`), reported once."""
+    ``follow="refine"``, the domain's short pieces at sharp corners lengthened within 0.75
+    of the curve tolerance (``options.curves``, `_corners`), reported once."""
     c = options.curves
     if c.follow == "smooth":
         curves = smooth_curves(curves, size, c.smoothing)

@@ -24,7 +24,7 @@ from ._progress import reporter
 from ._solvers import SolverOptions, check_solver_size
 from ._state import frozen_array
 
-__all__ = ["Problem", "solver_scale", "check_inputs", "resolve_size", "stage_reporter"]
+__all__ = ["Problem", "solver_scale", "check_inputs", "resolve_size", "stage_reporter", "at_key_points"]
 
 
 def solver_scale(size: sizing.SizeField, points: Float[np.ndarray, "n 2"]) -> float:
@@ -69,7 +69,7 @@ def _corner_mask(points: np.ndarray) -> np.ndarray:
     return mask
 
 
-def _at_key_points(points: np.ndarray, curves: Sequence[Curve], size=None) -> np.ndarray:
+def at_key_points(points: np.ndarray, curves: Sequence[Curve], size=None) -> np.ndarray:
     """The vertices that sit on a key point of the curves (a corner, an open curve's end,
     a junction), as ``initial_mesh`` with ``InitialMeshOptions(on_curves=True)`` places them
     (host). With ``size``, only the crowded ones: key points closer than ``_CROWDED`` scl to
@@ -126,7 +126,7 @@ class Problem:
             it, so collapses never recompile.
         corners, key_fixed: ``(n,)`` the bounding-box corners (fixed in stage 2), and the
             start's vertices on key points held in every stage: all of them without the
-            snap, the crowded ones with it (`_at_key_points`).
+            snap, the crowded ones with it (`at_key_points`).
         report: ``report(stage, info)`` progress.
     """
 
@@ -177,7 +177,7 @@ class Problem:
             knots=(frozen_array(knots[0]), frozen_array(knots[1])),
             n_triangles=mesh.n_triangles,
             corners=frozen_array(_corner_mask(mesh.points)),
-            key_fixed=frozen_array(_at_key_points(mesh.points, curves) if not snap else _at_key_points(mesh.points, curves, size)),
+            key_fixed=frozen_array(at_key_points(mesh.points, curves) if not snap else at_key_points(mesh.points, curves, size)),
             report=stage_reporter(progress),
         )
 

@@ -220,7 +220,8 @@ def _floor_of(values, floor: float):
 def block_preconditioner(blocks, floor: float = 0.05):
     """From ``vertex_blocks``: ``pre = (vec (f, 2, 2), lam (f, 2), hs (k,))``, the blocks'
     eigen-decomposition with eigenvalues clamped to ``floor`` times the median's (xy and s
-    each against their own: their units differ by the vertex scale), so that M is SPD
+    each against their own: their units differ by the vertex scale; 0.05 is a guard for
+    SPD, not tuned: no other value was measured), so that M is SPD
     even where a block is flat, indefinite, or polluted by the couplings
     ``vertex_blocks`` cannot separate. ``precondition(pre, z, e)`` applies M^e. Traced;
     the blocks are held constant (no derivative flows through a preconditioner)."""
@@ -271,8 +272,8 @@ def newton_solve(y, args, max_steps: int, gtol, cg_rtol: float = 1e-10, cg_steps
     ``precond`` (r -> M^-1 r, held over the steps). Returns ``(y, steps,
     CG iterations, max |dE/dy|)`` (the last at the final y once converged). Traced.
 
-    Each step halves its length (up to 12 times) until the energy falls; one that never
-    does ends the loop. L-BFGS's line search compares energies, which float64 resolves
+    Each step halves its length (up to 12 times) until the energy falls (up to 1e-14 |E|,
+    its rounding, see below); one that never does ends the loop. L-BFGS's line search compares energies, which float64 resolves
     to about 1e-16 of E, so it stops some 1e-8 of an element from the minimum; Newton
     uses the gradient and converges quadratically to its rounding level. The gradient,
     the energy and the Hessian-vector product each appear once in the loop (XLA compiles

@@ -11,9 +11,9 @@ import dataclasses
 
 import numpy as np
 
-from . import _conform as conform, _curves as curves_mod, _fit as fit, _quality as quality, _regions as regions
+from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions
 from . import _topology as topology
-from ._problem import Problem
+from ._problem import Problem, at_key_points
 from ._mesh import Mesh, radius_ratios_host
 from ._records import SolveRecord
 from ._result import LastSolve, MeshResult
@@ -97,7 +97,7 @@ def _curve_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, dic
     y = problem.to_solver(state.points)
     tol = 1e-9 * float(np.ptp(y, axis=0).max())
     free = np.asarray(state.fixed) & ~problem.corners
-    key = _on_key_points(state.points, problem.curves)
+    key = at_key_points(state.points, problem.curves)
     for k, curve in enumerate(problem.curves):
         if mode == "domain" and curve is not problem.domain:
             continue
@@ -105,18 +105,6 @@ def _curve_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, dic
         held |= on & key
         chains[curve.label(k)] = np.flatnonzero(on & ~key & ~held)
     return held, chains
-
-
-def _on_key_points(points: np.ndarray, curves) -> np.ndarray:
-    """``(n,)`` the vertices exactly on a key point of the curves (corners, ends, junctions)."""
-    from scipy.spatial import cKDTree
-
-    mask = np.zeros(len(points), bool)
-    keys = np.unique(curves_mod.key_points(curves), axis=0)
-    if len(keys):
-        d, k = cKDTree(points).query(keys)
-        mask[k[d <= 1e-9 * float(np.ptp(points, axis=0).max())]] = True
-    return mask
 
 
 def _curve_slide(problem: Problem, state: MeshState, chains: dict[str, np.ndarray]) -> dict | None:

@@ -8,8 +8,11 @@ removing or adding a vertex next to it lets it climb and meet another one. Two m
   fewer each, so an edge between two "5"s with "7"s opposite becomes all "6"s. An edge is
   taken where sum (count - target)^2 over a, b, c, d falls by ``min_gain`` or more.
 * `split_edges`: a new vertex at an edge's midpoint (4 triangles, one more at c and d),
-  taken on the longest edges (over the size field's edge length) whose c and d are "5"s;
-  the valence flips after it pull the new "4" to 6. A split reuses a vertex slot that a
+  taken on the longest edges (over the size field's edge length) whose c and d have
+  valence excesses summing to at most ``max_excess`` (the pipeline's ``SPLIT_EXCESS`` = 0:
+  two "5"s, a "5" beside a "7", or two "6"s, which the split turns into "7"s: a -2 bound
+  left too few splits to keep the vertex count); the valence flips after it pull the new
+  "4" to 6. A split reuses a vertex slot that a
   collapse left unused, and adds the two triangles the collapse took, so collapses and
   splits in pairs keep the vertex and triangle counts, and the size field's density.
 
@@ -74,8 +77,8 @@ def collapse_defects(
     triangles: Int[np.ndarray, "m 3"],
     frozen: Bool[np.ndarray, " n"],
     *,
-    min_gain: float = 2.0,
-    min_quality: float = 0.6,
+    min_gain: float = MIN_GAIN,
+    min_quality: float = MIN_QUALITY,
     length_ratio: Float[np.ndarray, " e"] | None = None,
     max_ratio: float = np.inf,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -165,7 +168,9 @@ def split_edges(
             the size field's; only edges of at least ``min_ratio`` are split, longest first.
         allowed: ``(m,)`` triangles whose edges may be split (both of the edge's); None: all.
         max_excess: the split adds a triangle at each opposite corner c, d: taken only where
-            their excesses sum to at most this (-2: both "5"s, which it makes regular).
+            their excesses sum to at most this (-2: both "5"s, which it makes regular; the
+            pipeline passes ``SPLIT_EXCESS`` = 0, which also takes a "5" with a "7" and two
+            "6"s, see the module's notes).
         min_quality: q each of the four new triangles must keep (a midpoint split of q
             halves it at worst; the flips and the next solve mend them).
 
@@ -249,7 +254,8 @@ def smooth(points: Float[np.ndarray, "n 2"], triangles: Int[np.ndarray, "m 3"], 
 def remove_defects(problem, state, trade=None, passes: int | None = None):
     """``passes`` (None: ``PASSES``) passes of `collapse_defects` then `split_edges` (into
     the slots the collapses and the boundary collapses freed, as many as the triangle count
-    allows) on the state's mesh, then valence flips (``trade``, None: ``polish_trade``),
+    allows) on the state's mesh, then valence flips (``trade``, None: ``polish_trade``;
+    `_stages.polish` passes ``polish_trade`` after round 0, ``stage2.flip_trade`` later),
     and between passes `smooth` on the moved vertices and their neighbours; returns
     ``(state, moves)`` (host driver).
 

@@ -27,7 +27,7 @@ def number(value, name: str, *, low: float = 0.0, strict: bool = False, high: fl
 
 
 def integer(value, name: str, *, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or int(value) != value:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or int(value) != value:
         raise MeshoptError(f"{name} must be an integer >= {low}, got {value!r}")
     if value < low:
         raise MeshoptError(f"{name} must be an integer >= {low}, got {value!r}")

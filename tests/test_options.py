@@ -37,6 +37,8 @@ def test_the_step_budget_default_depends_on_snapping():
         (dict(foo=1), "unknown option 'foo'"),
         (dict(snap="no"), "snap must be True or False"),
         (dict(seed=1.5), "seed must be an integer >= 0"),
+        (dict(seed=float("inf")), "seed must be an integer >= 0"),
+        (dict(polish_rounds=float("nan")), "polish_rounds must be an integer >= 0"),
         (dict(max_steps=0), "max_steps must be an integer >= 1"),
         (dict(q_guard=0.0), "q_guard must be a finite number > 0"),
         (dict(flip_trade=(0.5, 0.8)), "flip_trade must be"),

@@ -70,9 +70,12 @@ def test_frozen_vertices_and_the_quality_floor_stop_the_collapse():
         mask[frozen] = True
         p2, t2, removed = collapse_defects(pts, t, mask)
         assert len(removed) == 0 and np.array_equal(t2, t) and np.array_equal(p2, pts)
-    # the quad's two triangles are flattened until the merged vertex would leave q < floor
+    # the collapse makes every changed triangle equilateral (q = 1): a floor just above
+    # that stops it, one just below lets it through
     _, _, removed = collapse_defects(pts, t, np.zeros(len(pts), bool), min_quality=1.0 + 1e-9)
     assert len(removed) == 0
+    _, _, removed = collapse_defects(pts, t, np.zeros(len(pts), bool), min_quality=1.0 - 1e-9)
+    assert len(removed) == 1
     # only edges at most max_ratio long over the size field's go
     t1, _, _, _ = interior_edges(t)
     _, _, removed = collapse_defects(pts, t, np.zeros(len(pts), bool), length_ratio=np.ones(len(t1)), max_ratio=0.5)
@@ -180,11 +183,17 @@ def test_smoothing_keeps_a_lattice_and_pulls_a_moved_vertex_back():
     only = np.zeros(len(pts), bool)
     only[w] = True
     np.testing.assert_allclose(smooth(moved, tri, only, iterations=1), pts, atol=1e-12)
-    # a step that would turn a triangle over is not taken: the frozen neighbours hold it
-    far = pts.copy()
-    far[w] += [0.3, 0.1]
-    out = smooth(far, tri, ~only, iterations=1)  # everything but w moves
-    assert np.all(signed_areas_host(out, tri) > 0)
+    # a step that would turn a triangle over is not taken: a fan round w whose ring has a
+    # notch at (-0.05, 0), where the neighbours' mean (-0.675, 0) lies outside the kernel
+    ring = np.array([[1, 0], [0.5, 0.87], [-3, 0.87], [-0.05, 0], [-3, -0.87], [0.5, -0.87]])
+    fan_p = np.vstack([[0.0, 0.0], ring])
+    fan_t = np.array([[0, 1 + i, 1 + (i + 1) % 6] for i in range(6)])
+    assert np.all(signed_areas_host(fan_p, fan_t) > 0)
+    raw = fan_p.copy()
+    raw[0] = ring.mean(0)
+    assert np.any(signed_areas_host(raw, fan_t) < 0)  # the plain umbrella step inverts
+    hub = np.r_[True, np.zeros(6, bool)]
+    np.testing.assert_array_equal(smooth(fan_p, fan_t, hub, iterations=1), fan_p)
 
 
 @pytest.mark.slow
