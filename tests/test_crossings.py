@@ -70,7 +70,7 @@ def _length_inside(points, triangles, curve_pts, closed):
             e = w - u
             fa = e[:, 0] * (a[1] - u[:, 1]) - e[:, 1] * (a[0] - u[:, 0])
             fd = e[:, 0] * d[1] - e[:, 1] * d[0]
-            with np.errstate(divide="ignore", invalid="ignore"):
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a tiny fd: t = +-inf, a bound that never binds
                 t = -fa / fd
             lo = np.where(fd > 0, np.maximum(lo, t), lo)
             hi = np.where(fd < 0, np.minimum(hi, t), hi)
