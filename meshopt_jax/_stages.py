@@ -103,7 +103,7 @@ def _curve_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, dic
             continue
         on = free & (problem.scaled_curves[k].project(y).distance <= tol)
         held |= on & key
-        chains[curve.label(k)] = np.flatnonzero(on & ~key & ~held)
+        chains[curve.label(k)] = np.flatnonzero(on & ~key)  # held is on & key
     return held, chains
 
 

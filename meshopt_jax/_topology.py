@@ -59,19 +59,6 @@ def _quads(tri: np.ndarray) -> tuple[np.ndarray, ...]:
     return t1, t2, tri[t1, k1], tri[t1, (k1 + 1) % 3], tri[t1, (k1 + 2) % 3], tri[t2, (k2 + 2) % 3]
 
 
-def _boundary(tri: np.ndarray, n: int) -> np.ndarray:
-    """``(n,)`` the vertices on an edge of one triangle only."""
-    a = tri.reshape(-1).astype(np.int64)
-    b = np.roll(tri, -1, axis=1).reshape(-1).astype(np.int64)
-    key = np.minimum(a, b) * n + np.maximum(a, b)
-    uniq, counts = np.unique(key, return_counts=True)
-    out = np.zeros(n, bool)
-    lone = uniq[counts == 1]
-    out[lone // n] = True
-    out[lone % n] = True
-    return out
-
-
 def collapse_defects(
     points: Float[np.ndarray, "n 2"],
     triangles: Int[np.ndarray, "m 3"],
@@ -110,7 +97,7 @@ def collapse_defects(
     t1, t2, a, b, c, d = _quads(tri)
     ea, eb, ec, ed = ex[a], ex[b], ex[c], ex[d]
     gain = ea**2 + eb**2 + ec**2 + ed**2 - ((ea + eb + 2) ** 2 + (ec - 1) ** 2 + (ed - 1) ** 2)
-    still = np.asarray(frozen, bool) | _boundary(tri, n)
+    still = np.asarray(frozen, bool) | Mesh(p, tri).boundary_vertices()
     # c and d frozen too: a collapse beside a chain moved its fit (faulted: 0.094 -> 0.102 scl,
     # over the tolerance) and its count there is per side of the curve, not this total
     ok = (gain >= min_gain) & ~still[a] & ~still[b] & ~still[c] & ~still[d]

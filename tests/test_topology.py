@@ -172,10 +172,11 @@ def test_forced_collapses_and_splits_keep_a_valid_mesh():
 
 
 def test_smoothing_keeps_a_lattice_and_pulls_a_moved_vertex_back():
-    from meshopt_jax._topology import _boundary, smooth
+    from meshopt_jax._mesh import Mesh
+    from meshopt_jax._topology import smooth
 
     pts, tri = _lattice()
-    inner = ~_boundary(tri, len(pts))
+    inner = ~Mesh(pts, tri).boundary_vertices()
     np.testing.assert_allclose(smooth(pts, tri, inner), pts, atol=1e-12)
     w = int(np.argmin(np.linalg.norm(pts - pts.mean(0), axis=1)))
     moved = pts.copy()
