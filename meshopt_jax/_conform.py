@@ -179,9 +179,40 @@ def snap_to_curves(
         frac[np.unique(tri[bad])] *= 0.5
     else:
         frac[np.unique(tri[radius_ratios_host(pts + frac[:, None] * step, tri) < floor])] = 0.0
+    frac = _finish_alone(pts, step, frac, moving, tri, mesh.vertex_triangles(), floor)
     snapped = np.zeros(len(pts), bool)
     snapped[moving] = frac[moving] == 1.0
     return pts + frac[:, None] * step, snapped, at_key & snapped
+
+
+def _finish_alone(pts, step, frac, moving, tri, fans, floor, rounds: int = 4) -> np.ndarray:
+    """The halving above shrinks the move of every corner of a bad triangle, also of a
+    vertex whose own move is harmless (faulted: one 0.006 scl from its curve was left
+    free, and the polish solve took it 0.1 scl off). Each vertex left short now makes its
+    whole move alone, one at a time with the others where they are, if its triangles keep
+    the floor. ``fans``: the CSR vertex -> triangles map (`Mesh.vertex_triangles`).
+    Returns the new ``frac (n,)``."""
+    start, ids = fans
+    frac = frac.copy()
+    now = pts + frac[:, None] * step
+    for _ in range(rounds):
+        moved = 0
+        for v in moving[frac[moving] < 1.0]:  # the short ones are few
+            fan = ids[start[v] : start[v + 1]]
+            trial = now[tri[fan]]  # (f, 3, 2), a copy
+            trial[tri[fan] == v] = pts[v] + step[v]
+            if np.all(_ratios(trial) >= floor[fan]):
+                frac[v], now[v] = 1.0, pts[v] + step[v]
+                moved += 1
+        if not moved:
+            break
+    return frac
+
+
+def _ratios(corners: np.ndarray) -> np.ndarray:
+    """Radius ratios of triangles given by their corners ``(m, 3, 2)``."""
+    p = corners.reshape(-1, 2)
+    return radius_ratios_host(p, np.arange(len(p)).reshape(-1, 3))
 
 
 def _assign(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -79,3 +79,22 @@ def test_chain_follows_a_curve_across_triangles_through_adjacent_vertices():
     assert x[0] == 0.0 and x[-1] == 100.0
     d = curve.project(mesh.points[chain]).distance
     assert d.max() < 10.0
+
+
+def test_a_vertex_whose_neighbour_cannot_snap_still_snaps_alone():
+    # A chain A, B on the row z = 0 below a straight curve z = 0.5. C sits 1 above A, so
+    # any move of A up shrinks the sliver (A, B, C) below its own q: A cannot snap, and the
+    # halving shortens the move of every corner of its triangles, B's too; but B's move
+    # alone keeps that sliver's area (its base AC is vertical) and harms nothing.
+    pts = np.array([[0, 0], [10, 0], [0, 1], [10, 10], [5, -8], [-10, 0], [-10, 10],
+                    [20, 0], [20, 10], [-10, -8], [20, -8], [0, 10]], float)
+    mesh = Mesh(pts, Delaunay(pts).simplices, orient=True)
+    curve = Curve(np.array([[-10.0, 0.5], [20.0, 0.5]]), name="h")
+    chain = np.array([5, 0, 1, 7])  # F, A, B, H along the row
+    q0 = conform.radius_ratios_host(mesh.points, mesh.triangles)
+    new, snapped, _ = conform.snap_to_curves(mesh, [curve], {"h": chain})
+    assert not snapped[0]
+    assert snapped[[5, 1, 7]].all()
+    np.testing.assert_allclose(new[[5, 1, 7], 1], 0.5, atol=1e-12)
+    q = conform.radius_ratios_host(new, mesh.triangles)
+    assert np.all(q >= np.minimum(q0, 0.2) - 1e-12)
