@@ -5,7 +5,7 @@ element sizes already follow ``scl`` (eq. 5-1); chapter 6 reports that a plain D
 mesh without the size field made the optimisation much harder. This module builds that
 mesh with NumPy and SciPy only:
 
-1. starting points (`_seeding`): a dithered hexagonal lattice at density ``1 / h(x)^2``,
+1. starting points (`_seeding`): hexagonal lattices, one per size band, at density ``1 / h(x)^2``,
    points on the four box sides at the local spacing, optionally points along the curves;
 2. ``scipy.spatial.Delaunay``, then DistMesh spring smoothing (Persson & Strang 2004,
    "A simple mesh generator in MATLAB", SIAM Review 46): repulsive bar forces towards

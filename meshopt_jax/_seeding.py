@@ -2,10 +2,12 @@
 
 The points `size_adapted_mesh` smooths and triangulates, in three groups:
 
-1. interior points: a hexagonal lattice at the finest spacing, thinned to the target
-   density ``1 / h(x)^2`` by ordered dithering (a Bayer threshold matrix on the lattice
-   indices, shifted by the seed), which keeps the survivors locally regular instead of
-   random; points within half a spacing of the box are dropped;
+1. interior points: banded hexagonal lattices. The range of h is cut into bands of
+   ratio ``BAND_RATIO``; each band gets its own lattice, at the band's middle spacing,
+   kept where h falls in the band, so the start is a perfect lattice (no valence defect)
+   inside each band and has defects only along the seams between bands, where the size
+   changes and an equilateral mesh needs them. A point within ``SEAM_GAP`` h of a point
+   kept before it is dropped; points within half a spacing of the box are dropped;
 2. box-boundary points on the four sides at the local spacing (equal steps of
    ``integral ds / h``), corners included;
 3. optionally points along the curves at the local spacing, one on every corner and on
@@ -30,16 +32,15 @@ __all__ = ["SQRT3", "seed_points"]
 
 SQRT3 = float(np.sqrt(3.0))
 
+# Size ratio of one lattice band. Model2 (built-in size, 1e4, 1e5 triangles), the final
+# mesh after the default pipeline: see `_interior_points` and InitialMeshOptions.
+BAND_RATIO = 1.1
+# Closest two seeded interior points may come, in h: a lattice neighbour is 1 h away, a
+# seam point nearer than this would make a sliver the smoother must first undo.
+SEAM_GAP = 0.6
+
 Box = tuple[float, float, float, float]
 HFun = Callable[[np.ndarray], np.ndarray]
-
-
-def _bayer(k: int) -> Float[np.ndarray, "K K"]:
-    """The 2^k x 2^k Bayer ordered-dither matrix, thresholds in (0, 1)."""
-    m = np.zeros((1, 1), dtype=np.int64)
-    for _ in range(k):
-        m = np.block([[4 * m, 4 * m + 2], [4 * m + 3, 4 * m + 1]])
-    return (m + 0.5) / m.size
 
 
 def _hex_lattice(box: Box, h: float, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -138,30 +139,56 @@ def _curve_points(curve: Curve, hfun: HFun, box: Box, junction_points=None) -> F
 
 
 def _interior_points(box: Box, hfun: HFun, rng: np.random.Generator) -> Float[np.ndarray, "i 2"]:
-    """The dithered lattice (group 1): density 1 / h^2, none within ~h/2 of the box."""
+    """The banded lattices (group 1): density about 1 / h^2, none within ~h/2 of the box.
+
+    Band k holds the points where ``lo * BAND_RATIO^k <= h < lo * BAND_RATIO^(k + 1)`` of a
+    lattice of spacing ``lo * BAND_RATIO^(k + 1/2)`` (so h is within a factor
+    ``sqrt(BAND_RATIO)`` of the spacing); all lattices share the seed's shift."""
     xmin, xmax, zmin, zmax = box
-    # the finest spacing: a grid sample, then refined on the lattice itself
     g = np.stack(np.meshgrid(np.linspace(xmin, xmax, 257), np.linspace(zmin, zmax, 257)), -1).reshape(-1, 2)
     hg = hfun(g)
     if not np.all(np.isfinite(hg)) or np.any(hg <= 0):
         raise MeshoptError("size_fn must return finite positive sizes over the box")
+    # band 0's spacing is the smallest h on the grid; the outermost bands take the sizes
+    # the grid's nodes miss
+    lo = float(hg.min()) / np.sqrt(BAND_RATIO)
+    nband = max(1, int(np.ceil(np.log(float(hg.max()) / lo) / np.log(BAND_RATIO))))
+    edges = lo * BAND_RATIO ** np.arange(nband + 1, dtype=np.float64)
+    edges[0], edges[-1] = 0.0, np.inf
     shift = rng.random(2)
-    hl = float(hg.min())
-    for _ in range(4):
-        lat, I, J = _hex_lattice(box, hl, shift)
+    cell = np.array([(xmax - xmin) / 256, (zmax - zmin) / 256])
+    parts = []
+    for k in range(nband):
+        near = g[(hg >= edges[k] / BAND_RATIO) & (hg < edges[k + 1] * BAND_RATIO)]
+        if not len(near):
+            continue
+        # the lattice only over the band's part of the box (a grid cell more on each side)
+        a, b = np.maximum(near.min(0) - cell, (xmin, zmin)), np.minimum(near.max(0) + cell, (xmax, zmax))
+        lat, _, _ = _hex_lattice((a[0], b[0], a[1], b[1]), lo * BAND_RATIO ** (k + 0.5), shift)
         hp = hfun(lat)
-        if hp.min() >= hl * 0.999:
-            break
-        hl = float(hp.min())
-    k = 4
-    bay = _bayer(k)
-    off = rng.integers(0, 2**k, size=2)
-    thr = bay[(I + off[0]) % 2**k, (J + off[1]) % 2**k]
-    keep = thr < (hl / hp) ** 2
-    pin, hin = lat[keep], hp[keep]
+        parts.append(lat[(hp >= edges[k]) & (hp < edges[k + 1])])
+    pin = np.concatenate(parts)
+    hin = hfun(pin)
+    pin, hin = _thinned(pin, hin, SEAM_GAP)
     # keep interior points off the box by about half a lattice row
     dist = np.minimum.reduce([pin[:, 0] - xmin, xmax - pin[:, 0], pin[:, 1] - zmin, zmax - pin[:, 1]])
     return pin[dist > 0.45 * hin]
+
+
+def _thinned(p: Float[np.ndarray, "n 2"], h: Float[np.ndarray, " n"], gap: float):
+    """``(p, h)`` without the points closer than ``gap * h`` (the smaller h of the pair) to
+    a point kept before them (greedy in index order). Only points on different lattices
+    come that close: one lattice's points are a spacing apart."""
+    pairs = cKDTree(p).query_pairs(gap * float(h.max()), output_type="ndarray")  # (k, 2), i < j
+    if not len(pairs):
+        return p, h
+    d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
+    pairs = pairs[d < gap * np.minimum(h[pairs[:, 0]], h[pairs[:, 1]])]
+    drop = np.zeros(len(p), bool)
+    for i, j in pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]:  # a few per seam point
+        if not drop[i]:
+            drop[j] = True
+    return p[~drop], h[~drop]
 
 
 def seed_points(

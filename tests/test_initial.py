@@ -224,7 +224,7 @@ def test_on_curves_puts_fixed_vertices_on_every_curve():
 
 
 def test_options_reach_the_smoother():
-    # No smoothing steps at all: the dithered lattice as it is, a different mesh.
+    # No smoothing steps at all: the banded lattices as they are, a different mesh.
     raw = InitialMeshOptions(iterations=0, delaunay_iterations=0, on_curves=False)
     a = initial_mesh(_model(), [_square()], scaleref=50.0, options=raw)
     b = initial_mesh(_model(), [_square()], scaleref=50.0, options=OFF)

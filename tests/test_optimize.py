@@ -1,6 +1,8 @@
 """End-to-end tests of the optimiser: a small synthetic model (fast) and the built-in
 models at their recommended sizes (slow)."""
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
@@ -48,7 +50,8 @@ def _graded_field(mesh):
 # The start these mechanism tests were written on: the thesis's (no curve vertices) with the
 # former 50 + 15 DistMesh steps. The default 200 + 60 gives this start a result whose
 # smallest di/scl is 0.465 (the threshold below is 0.5) and no boundary collapse to reuse.
-THESIS_START = InitialMeshOptions(on_curves=False, iterations=50, delaunay_iterations=15)
+# seed 1: its polish rounds collapse between two solves (seed 0 collapses only before the first)
+THESIS_START = InitialMeshOptions(on_curves=False, iterations=50, delaunay_iterations=15, seed=1)
 
 
 @pytest.fixture(scope="module")
@@ -335,7 +338,7 @@ def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
 
     model, curves, scaleref = small_problem()
     size = sizing.size_field(model, scaleref=scaleref)
-    start = initial_mesh(model, curves, size=size, options=THESIS_START)
+    start = initial_mesh(model, curves, size=size, options=dataclasses.replace(THESIS_START, seed=0))
     real = flips.flip_edges
     calls = {"polish": 0}
 
@@ -349,19 +352,24 @@ def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
         a, b = tri[t1, k1], tri[t1, (k1 + 1) % 3]
         c, d = tri[t1, (k1 + 2) % 3], tri[t2, (k2 + 2) % 3]
         keep = set(map(tuple, np.sort(protected, axis=1).tolist()))
-        used = np.zeros(len(tri), bool)
+        # flips apart from each other (no shared vertex): each leaves a defect the solve
+        # cannot move away (side by side, flips of a regular mesh can make another one)
         p = mesh.points
+        used, n = np.zeros(len(p), bool), 0
         for e in range(len(t1)):
-            if used[t1[e]] or used[t2[e]] or (min(a[e], b[e]), max(a[e], b[e])) in keep:
+            quad = [a[e], b[e], c[e], d[e]]
+            if used[quad].any() or (min(a[e], b[e]), max(a[e], b[e])) in keep:
                 continue
             n1, n2 = [a[e], d[e], c[e]], [d[e], b[e], c[e]]
-            if min(signed_areas_host(p, np.array([n1, n2]))) > 0:
+            if min(radius_ratios_host(p, np.array([n1, n2]))) > 1e-3:  # wrong, but no zero area
                 tri[t1[e]], tri[t2[e]] = n1, n2
-                used[t1[e]] = used[t2[e]] = True
-        return Mesh(p, tri), out[1] + int(used.sum() // 2)
+                used[quad] = True
+                n += 1
+        return Mesh(p, tri), out[1] + n
 
     monkeypatch.setattr(flips, "flip_edges", spoiling)
-    res = optimize(start, model, curves, size=size, options=Options(keep_meshes=True))
+    # a budget the solves converge within: an unconverged first solve leaves room below it
+    res = optimize(start, model, curves, size=size, options=Options(keep_meshes=True).replace(max_steps=2000))
     snaps = [h for h in res.records if h.stage == "snap"]
     assert calls["polish"] == 1 and len(snaps) == 2
     assert snaps[1].reverted and not snaps[0].reverted
