@@ -166,6 +166,15 @@ class Stage2Options:
         round_ftol: the energy test of its solves (``SolveOptions.window`` accepted steps
             lowered the energy by at most this fraction of it); None: ``SolveOptions.ftol``.
             0.01 lets 84 % of them converge with "domain", at a cost (bench_convergence).
+        skip_seeded: no stage 2 when snapping and the start has vertices on every curve
+            (``initial_mesh``'s ``on_curves`` seeds them; stage 1 holds them): its rounds
+            bring the edges to the curves, which the snap then does alone (issue 18).
+            With ``polish_ftol=1e-3``, against stage 2 and 1e-4 (banded start; the five
+            built-in models, model2 at 1e4 and 1e5 triangles): q mean within 0.0014, f1
+            within 0.0005, curve distance within 0.004 scl, smallest di/scl within 0.011
+            (zigzag 0.232 -> 0.211), q min within 0.003 (zigzag 0.603 -> 0.560, faulted
+            0.662 -> 0.728); steps a run 910 -> 221 (model2), 986 -> 380 (model1), 1262
+            -> 426 (1e4), 1021 -> 417 (1e5). False: stage 2 runs (the thesis's path).
         f3_decrease: a round whose f3 is not below this fraction of the last one's ends it.
         flip_trade: the valence flips' (q floor, kept fraction of q, q weight): a flip may
             leave the pair's worse q no lower than max(floor, kept * q), and a gain of
@@ -178,6 +187,7 @@ class Stage2Options:
     precondition: bool = False
     slide: str = "off"
     round_ftol: float | None = None
+    skip_seeded: bool = True
     f3_decrease: float = 0.999
     flip_trade: tuple[float, float, float] = (0.5, 0.8, 10.0)
 
@@ -187,6 +197,7 @@ class Stage2Options:
             _set(self, round_max_steps=_integer(self.round_max_steps, "round_max_steps", low=1))
         _set(self, precondition=_flag(self.precondition, "precondition"), slide=_choice(self.slide, "slide", ("domain", "curves", "off")))
         _set(self, round_ftol=None if self.round_ftol is None else _number(self.round_ftol, "round_ftol", high=1.0))
+        _set(self, skip_seeded=_flag(self.skip_seeded, "skip_seeded"))
         _set(self, f3_decrease=_number(self.f3_decrease, "f3_decrease", strict=True, high=1.0))
         _set(self, flip_trade=_trade(self.flip_trade, "flip_trade"))
 
@@ -218,6 +229,11 @@ class PolishOptions:
             between its chain neighbours is at most this fraction of the chord (0.02 of a
             chord of two edges is about 0.07 scl, which the polish solve then shortens;
             0.03 took the built-in models' fit to 0.054 scl).
+        polish_ftol: the energy test of the polish solves (``SolveOptions.window``
+            accepted steps lowered the energy by at most this fraction of it); None:
+            ``SolveOptions.ftol`` (1e-4). 1e-3, without stage 2: model2 at 1e5 622 -> 417
+            steps a run (q mean 0.9953 -> 0.9952, f1 0.0394 -> 0.0393), model2 574 -> 221,
+            model1 488 -> 380, faulted 450 -> 296, the same quality.
         defect_rounds: after the flips of the first this many polish rounds (never after
             the last: at most ``polish_rounds - 1`` take effect), interior valence moves
             (`_topology`; their flips trade as ``polish_trade`` after round 0, as
@@ -232,6 +248,7 @@ class PolishOptions:
     collapse_min_quality: float = 0.7
     collapse_outside_quality: float = 0.2
     collapse_max_sag: float = 0.02
+    polish_ftol: float | None = 1e-3
     defect_rounds: int = 0
 
     def __post_init__(self):
@@ -240,6 +257,8 @@ class PolishOptions:
         _set(self, polish_trade=_trade(self.polish_trade, "polish_trade"))
         _set(self, **{k: _number(getattr(self, k), k, high=1.0) for k in ("snap_min_quality", "collapse_min_quality", "collapse_outside_quality")})
         _set(self, collapse_max_sag=_number(self.collapse_max_sag, "collapse_max_sag"))
+        if self.polish_ftol is not None:
+            _set(self, polish_ftol=_number(self.polish_ftol, "polish_ftol", high=1.0))
 
 
 @dataclasses.dataclass(frozen=True)

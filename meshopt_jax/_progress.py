@@ -201,6 +201,10 @@ class Display:
             self._advance(i / n if n else 0.0)
         elif stage == "joins":  # curve ends moved onto other curves, before any stage
             self.line(f"{'joins':<22} {info.get('text', '')}")
+        elif stage == "skipped":  # a stage that had nothing to do (stage 2 on a seeded start)
+            if self._stage is not None and not self._stage.pending:
+                self._end_stage(now)
+            self.line(f"{STAGE_NAMES.get(info.get('stage'), info.get('stage')):<22} skipped: {info.get('text', '')}")
         elif stage == "done":
             self._end_stage(now, opening=False)
             self.line(f"{'done':<22} {info.get('triangles', 0):,} triangles, status {info.get('status', '?')}")

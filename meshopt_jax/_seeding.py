@@ -15,6 +15,23 @@ The points `size_adapted_mesh` smooths and triangulates, in three groups:
 
 ``h = sqrt(3) * scl`` is the edge length of an equilateral triangle whose inscribed
 diameter is scl (eq. 5-1); ``hfun(points (n, 2)) -> (n,)`` gives it.
+
+Why bands (issue 21): the optimiser keeps the start's valence defects (model2 at 1e5
+triangles: 18.8 % of the vertices after stage 1, 18.1 % at the end), and they hold three
+quarters of the shape loss. A size that grows by g per unit length needs dislocations at
+a density of about g / h^2 only, a few percent of the vertices at these sizes; the former
+start (one lattice at the finest spacing, thinned by ordered dithering) left 19 % after
+the DistMesh steps, scattered. The bands put 3.0 % (Gmsh's Frontal-Delaunay: 8 %).
+Measured on model2 with the default pipeline, bands against dithering:
+
+| triangles | defects at the end | q min | q mean | f1 | smallest di/scl | dt assembled |
+|---|---:|---:|---:|---:|---:|---:|
+| 1e4 | 7.8 % / 17.2 % | 0.774 / 0.799 | 0.9891 / 0.9835 | 0.056 / 0.061 | 0.644 / 0.725 | 6.38 / 7.18 ms |
+| 1e5 | 3.0 % / 18.1 % | 0.776 / 0.742 | 0.9953 / 0.9847 | 0.039 / 0.059 | 0.666 / 0.711 | 2.09 / 2.30 ms |
+
+At the built-in sizes (about 1,600 triangles) a band is two or three rows wide and the
+seams are everywhere: model1 q mean 0.9861 / 0.9805, f1 0.058 / 0.068; zigzag_smooth
+0.9861 / 0.9806, 0.053 / 0.069; but model2 0.9792 / 0.9795, f1 0.081 / 0.073.
 """
 
 from __future__ import annotations
@@ -32,8 +49,10 @@ __all__ = ["SQRT3", "seed_points"]
 
 SQRT3 = float(np.sqrt(3.0))
 
-# Size ratio of one lattice band. Model2 (built-in size, 1e4, 1e5 triangles), the final
-# mesh after the default pipeline: see `_interior_points` and InitialMeshOptions.
+# Size ratio of one lattice band: h is within sqrt(1.1) of the lattice's spacing, which
+# the DistMesh steps and the solves even out. On model2 at 1e4 triangles 1.05 (twice the
+# seams) ended at q mean 0.9890 and f1 0.051 against 0.9897 and 0.048 (a first version
+# of the bands, the same pipeline).
 BAND_RATIO = 1.1
 # Closest two seeded interior points may come, in h: a lattice neighbour is 1 h away, a
 # seam point nearer than this would make a sliver the smoother must first undo.
@@ -43,20 +62,18 @@ Box = tuple[float, float, float, float]
 HFun = Callable[[np.ndarray], np.ndarray]
 
 
-def _hex_lattice(box: Box, h: float, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points ``(n, 2)`` of a hexagonal lattice of spacing h strictly inside box, with
-    their integer lattice indices i, j ``(n,)``."""
+def _hex_lattice(box: Box, h: float, shift: np.ndarray) -> Float[np.ndarray, "n 2"]:
+    """Points of a hexagonal lattice of spacing h strictly inside box, rows along x,
+    shifted by ``shift (2,)`` of a spacing and of a row."""
     xmin, xmax, zmin, zmax = box
     dz = h * SQRT3 / 2
-    nj = int(np.ceil((zmax - zmin) / dz)) + 2
-    ni = int(np.ceil((xmax - xmin) / h)) + 2
-    j = np.arange(-1, nj)
-    i = np.arange(-1, ni)
+    j = np.arange(-1, int(np.ceil((zmax - zmin) / dz)) + 2)
+    i = np.arange(-1, int(np.ceil((xmax - xmin) / h)) + 2)
     I, J = np.meshgrid(i, j)
     x = xmin + (I + 0.5 * (J % 2) + shift[0]) * h
     z = zmin + (J + shift[1]) * dz
     keep = (x > xmin) & (x < xmax) & (z > zmin) & (z < zmax)
-    return np.column_stack([x[keep], z[keep]]), I[keep], J[keep]
+    return np.column_stack([x[keep], z[keep]])
 
 
 def _side_points(a: np.ndarray, b: np.ndarray, hfun: HFun, nsamp: int = 4097) -> Float[np.ndarray, "s 2"]:
@@ -164,7 +181,7 @@ def _interior_points(box: Box, hfun: HFun, rng: np.random.Generator) -> Float[np
             continue
         # the lattice only over the band's part of the box (a grid cell more on each side)
         a, b = np.maximum(near.min(0) - cell, (xmin, zmin)), np.minimum(near.max(0) + cell, (xmax, zmax))
-        lat, _, _ = _hex_lattice((a[0], b[0], a[1], b[1]), lo * BAND_RATIO ** (k + 0.5), shift)
+        lat = _hex_lattice((a[0], b[0], a[1], b[1]), lo * BAND_RATIO ** (k + 0.5), shift)
         hp = hfun(lat)
         parts.append(lat[(hp >= edges[k]) & (hp < edges[k + 1])])
     pin = np.concatenate(parts)

@@ -50,6 +50,9 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
     if not problem.with_fit:
         return state, []
     opt = problem.options
+    if opt.stage2.skip_seeded and opt.polish.snap and _seeded(problem, state):
+        problem.report("skipped", {"stage": "stage2", "text": "the start has vertices on every curve; the snap fits them"})
+        return state, []
     w1, w2, w3 = opt.energy.weights
     held, sliding = _curve_vertices(problem, state)
     state = state.replace(fixed=problem.corners | problem.key_fixed | held)
@@ -76,6 +79,14 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
             break
         f3_prev = f3_new
     return state, records
+
+
+def _seeded(problem: Problem, state: MeshState) -> bool:
+    """Whether every curve has at least two fixed vertices on it (within round-off): the
+    start ``initial_mesh`` seeds with ``on_curves``, which stage 1 held (host)."""
+    y = problem.to_solver(state.points[state.fixed])
+    tol = 1e-9 * float(np.ptp(problem.to_solver(state.points), axis=0).max())
+    return all(np.count_nonzero(c.project(y).distance <= tol) >= 2 for c in problem.scaled_curves)
 
 
 def _curve_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -199,7 +210,8 @@ def _polish_solve(problem: Problem, state: MeshState, k: int, w3p):
             w3p = opt.energy.chord_weight * fit.normalised_weight(w3, f3, opt.energy.w3_offset)
     state = state.replace(inside=regions.inside_domain(state.mesh, problem.domain))
     hold = state.q_guard if k else None
-    state, record = inner_solve(problem, state, "snap", k, (w1, w2, w3p or 0.0), polys, slide=slide, hold_guard=hold)
+    state, record = inner_solve(problem, state, "snap", k, (w1, w2, w3p or 0.0), polys, slide=slide, hold_guard=hold,
+                                limits=(None, opt.polish.polish_ftol))
     return state, record, w3p
 
 

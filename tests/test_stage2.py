@@ -23,8 +23,10 @@ SMALL = dict(name="model1", scaleref=96.0)
 
 
 def _run(**changes):
+    """mesh_model on SMALL; stage 2 runs (``skip_seeded=False``) unless ``changes`` say."""
     ex = examples.load(SMALL["name"])
-    res = mesh_model(ex.model, ex.curves, scaleref=SMALL["scaleref"], options=Options(keep_meshes=True).replace(**changes))
+    opts = Options(keep_meshes=True).replace(**{"skip_seeded": False, **changes})
+    res = mesh_model(ex.model, ex.curves, scaleref=SMALL["scaleref"], options=opts)
     return ex, res
 
 
@@ -100,7 +102,43 @@ def test_host_node_positions_match_the_traced_ones_for_an_edge_along_its_segment
 
 
 @pytest.mark.parametrize("changes, message", [(dict(slide="all"), "slide must be one of"),
-                                              (dict(round_ftol=-1.0), "round_ftol must be")])
+                                              (dict(round_ftol=-1.0), "round_ftol must be"),
+                                              (dict(polish_ftol=2.0), "polish_ftol must be"),
+                                              (dict(polish_ftol=-1.0), "polish_ftol must be"),
+                                              (dict(skip_seeded="yes"), "skip_seeded must be")])
 def test_bad_stage2_options_are_refused(changes, message):
     with pytest.raises(MeshoptError, match=message):
         Options().replace(**changes)
+
+
+def test_stage_2_is_skipped_on_a_seeded_start_and_runs_on_the_thesis_start():
+    """Stage 2 brings the edges to the curves; a start with vertices on every curve has
+    them there, and the snap fits them: no stage-2 solve, one "skipped" event. The
+    thesis's start (no curve vertices) and ``skip_seeded=False`` keep it."""
+    events = []
+    ex = examples.load(SMALL["name"])
+    seeded = mesh_model(ex.model, ex.curves, scaleref=SMALL["scaleref"],
+                        progress=lambda stage, i, n, info: events.append((stage, info)))
+    assert not _stage2(seeded) and seeded.status == "ok"
+    assert [info["stage"] for stage, info in events if stage == "skipped"] == ["stage2"]
+    _, kept = _run()
+    assert _stage2(kept)
+    _, thesis = _run(skip_seeded=True, on_curves=False)
+    assert _stage2(thesis)
+
+
+def test_polish_solves_stop_on_their_own_energy_test():
+    """A polish solve that stopped on the energy test lowered the energy by at most
+    ``polish_ftol`` of it over its last ``window`` accepted steps (its recorded values)."""
+    _, res = _run(skip_seeded=True, polish_ftol=1e-3)
+    snaps = [r for r in res.records if r.stage == "snap"]
+    window = Options().solve.window
+    stopped = [r for r in snaps if r.stopped_by == "energy"]
+    assert stopped
+    for r in stopped:
+        e = r.values[np.isfinite(r.values[:, 0]), 0]
+        assert len(e) > window
+        assert e[-1 - window] - e[-1] <= 1e-3 * abs(e[-1]) + 1e-15
+    _, strict = _run(skip_seeded=True, polish_ftol=1e-5)
+    assert sum(r.steps for r in strict.records if r.stage == "snap") > sum(r.steps for r in snaps)
+
