@@ -89,7 +89,7 @@ def main(argv=None) -> dict[str, str]:
     def end_to_end():
         from benchmarks import bench_end_to_end
 
-        body, _ = bench_end_to_end.run(e2e_sizes)
+        body, _ = bench_end_to_end.run(e2e_sizes, repeats=1 if args.quick else 3)
         return {"End to end against Gmsh": body}
 
     def curves():

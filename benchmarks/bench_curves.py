@@ -2,10 +2,11 @@
 
 On each model: the sharp zigzag (teeth below the element size), the faulted example
 (a pinch-out, a fault offset, a rough sea floor; horizons from curves_from_velocity),
-the built-in model2 and zigzag_smooth, and a layer closing to 30 m under 100 m elements.
+the built-in model2, zigzag_smooth and model1, and a layer closing to 30 m under 100 m elements.
 Both meshers get the same domain, curves and velocity size field (eq. 5-1); each mesh is
 scored by the same ``quality_report`` against that size field. Columns: triangles, wall
-time, q min, q mean, the largest distance of any curve (as given) from the mesh edges in
+time, q min, q mean, f1 (the rms of di/scl - 1 against the velocity's scl: with follow="refine"
+the size is lowered on purpose where a curve needs it, which f1 counts as error), the largest distance of any curve (as given) from the mesh edges in
 scl, the smallest di/scl, the assembled P1 time step, the vertices outside the domain curve
 and the boundary vertices with one triangle away from its corners under 100 degrees
 (`boundary_check`), and our status.
@@ -24,7 +25,7 @@ import numpy as np
 from benchmarks._common import fmt, machine, write_section
 
 TITLE = "Real curves against Gmsh"
-MODELS = ("zigzag", "faulted", "model2", "zigzag_smooth", "closing_layer")
+MODELS = ("zigzag", "faulted", "model2", "zigzag_smooth", "model1", "closing_layer")
 
 
 def closing_layer():
@@ -56,7 +57,7 @@ def _score(mesh, ex, field) -> dict:
 
     rep = quality_report(mesh, ex.model, ex.curves, size=field)
     edge = boundary_check(mesh, ex.domain)
-    return {"triangles": int(mesh.n_triangles), "q_min": rep["q"]["min"], "q_mean": rep["q"]["mean"],
+    return {"triangles": int(mesh.n_triangles), "q_min": rep["q"]["min"], "q_mean": rep["q"]["mean"], "f1": rep["f1"],
             "fit": max(c["max"] for c in rep["curves"].values()), "di_min": rep["di_over_scl"]["min"],
             "dt_ms": 1e3 * rep["time_step"]["dt_assembled"], "outside": edge["outside"], "single": edge["single"]}
 
@@ -84,11 +85,11 @@ def run(models=MODELS) -> list[dict]:
 
 
 def table(rows) -> str:
-    head = ("| model | tool | triangles | wall (s) | q min | q mean | curves max / scl | smallest di/scl "
-            "| dt assembled (ms) | outside / single | status |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n")
+    head = ("| model | tool | triangles | wall (s) | q min | q mean | f1 | curves max / scl | smallest di/scl "
+            "| dt assembled (ms) | outside / single | status |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n")
     body = "".join(
         f"| {r['model']} | {r['tool']} | {r['triangles']:,} | {r['seconds']:.1f} | {fmt(r['q_min'])} | "
-        f"{r['q_mean']:.4f} | {fmt(r['fit'])} | {fmt(r['di_min'])} | {fmt(r['dt_ms'])} | "
+        f"{r['q_mean']:.4f} | {r['f1']:.4f} | {fmt(r['fit'])} | {fmt(r['di_min'])} | {fmt(r['dt_ms'])} | "
         f"{r['outside']} / {r['single']} | {r['status']} |\n"
         for r in rows
     )

@@ -7,7 +7,7 @@ background PostView field on the size grid) with the three interfaces embedded (
 fragments, so the mesh conforms to them). Both meshes are scored by
 ``quality.quality_report`` against the same size field.
 
-Run: python -m benchmarks.bench_end_to_end [--sizes 1e4 1e5 1e6] [--no-write]
+Run: python -m benchmarks.bench_end_to_end [--sizes 1e4 1e5 1e6] [--repeats 3] [--no-write]
 Writes the "End to end against Gmsh" section of benchmarks/RESULTS.md.
 """
 
@@ -162,7 +162,21 @@ def gmsh_available() -> str | None:
         return None
 
 
-def run(sizes) -> tuple[str, list[dict]]:
+# from this size on each tool runs once (the issue's rule: a median of three below it)
+ONCE_FROM = 1e6
+
+
+def _median_run(tool: str, scaleref: float, n: int) -> dict:
+    """The worker run n times in fresh processes: the first run's record (the meshes are
+    deterministic) with ``wall`` the median of the n walls and ``walls`` all of them."""
+    runs = [run_worker(MODULE, ["--worker", tool, repr(scaleref)]) for _ in range(n)]
+    if any("error" in r or "wall" not in r for r in runs):
+        return next(r for r in runs if "error" in r or "wall" not in r)
+    walls = [r["wall"] for r in runs]
+    return {**runs[0], "wall": float(np.median(walls)), "walls": walls}
+
+
+def run(sizes, repeats: int = 3) -> tuple[str, list[dict]]:
     version = gmsh_available()
     rows = [
         "| target | scaleref (m) | tool | triangles | wall (s) | ours / Gmsh time | peak RSS (MB) | RSS after imports (MB) "
@@ -173,8 +187,9 @@ def run(sizes) -> tuple[str, list[dict]]:
     records = []
     for target in sizes:
         s = scaleref_for(target)
-        ours = run_worker(MODULE, ["--worker", "meshopt", repr(s)])
-        theirs = run_worker(MODULE, ["--worker", "gmsh", repr(s)]) if version else {"skipped": True}
+        n = repeats if target < ONCE_FROM else 1
+        ours = _median_run("meshopt", s, n)
+        theirs = _median_run("gmsh", s, n) if version else {"skipped": True}
         records.append({"target": target, "scaleref": s, "meshopt": ours, "gmsh": theirs})
         for r, other in ((ours, theirs), (theirs, None)):
             if "skipped" in r:
@@ -197,7 +212,10 @@ def run(sizes) -> tuple[str, list[dict]]:
         if version else "Gmsh is not installed (`pip install gmsh`), so its rows are missing."
     )
     body = (
-        f"`python -m benchmarks.bench_end_to_end --sizes {' '.join(f'{s:.0e}' for s in sizes)}`; {machine()}.\n\n"
+        f"`python -m benchmarks.bench_end_to_end --sizes {' '.join(f'{s:.0e}' for s in sizes)} --repeats {repeats}`; "
+        f"{machine()}.\n\n"
+        f"Wall times are the median of {repeats} runs below {ONCE_FROM:.0e} triangles (each tool; the runs' walls in "
+        "the JSON records), one run from there on.\n\n"
         "Built-in model2 (three interfaces), scaleref chosen so that `expected_triangles` over the domain hits the "
         "target; one fresh process per mesh. meshopt_jax: `mesh_model(model, curves, size=field, options=Options().replace(allow_large=True))` "
         "with the defaults (initial mesh, stage 1, stage 2 rounds, snapping, trimming), wall time including JAX "
@@ -221,13 +239,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5, 1e6])
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--repeats", type=int, default=3, help=f"runs per tool and size below {ONCE_FROM:.0e} (median wall)")
     ap.add_argument("--worker", nargs=2, metavar=("TOOL", "SCALEREF"))
     args = ap.parse_args(argv)
     if args.worker:
         tool, s = args.worker[0], float(args.worker[1])
         print(json.dumps(worker_meshopt(s) if tool == "meshopt" else worker_gmsh(s)))
         return
-    body, _ = run(args.sizes)
+    body, _ = run(args.sizes, max(1, args.repeats))
     print(body)
     if not args.no_write:
         write_section("End to end against Gmsh", body)

@@ -21,6 +21,7 @@ from meshopt_jax import examples
 from meshopt_jax._initial import initial_mesh
 from meshopt_jax._options import InitialMeshOptions
 from meshopt_jax._sizing import expected_triangles, size_field
+from meshopt_jax._valence import defect_census
 
 TITLE = "Initial mesh"
 
@@ -68,12 +69,13 @@ def run(targets):
             target=target, scaleref=s, points=len(mesh.points), triangles=len(mesh.triangles),
             expected=expected, seconds=dt, cpu=cpu, qmin=q.min(), qmean=q.mean(), med=np.median(r),
             frac=np.mean((r >= 0.75) & (r <= 1.25)), f1=np.sqrt(np.mean((r - 1) ** 2)),
+            defects=defect_census(mesh.points, mesh.triangles)["fraction"],
         )
         rows.append(row)
         print(
             f"{target:9.0e}  scaleref {s:7.3f}  {row['triangles']:8d} tri ({row['triangles'] / expected:.3f} of expected)"
             f"  {dt:7.2f} s ({cpu:.2f} s CPU)  q min {row['qmin']:.3f} mean {row['qmean']:.4f}  median di/scl {row['med']:.4f}"
-            f"  in [0.75,1.25] {row['frac']:.4f}  f1 {row['f1']:.4f}",
+            f"  in [0.75,1.25] {row['frac']:.4f}  f1 {row['f1']:.4f}  defects {row['defects']:.3f}",
             flush=True,
         )
     return rows
@@ -87,17 +89,19 @@ def table(rows) -> str:
         "`initial_mesh` end to end (host NumPy/SciPy only, nothing to compile: size field, count check, "
         "points, DistMesh steps, Delaunay, Mesh validation, Hilbert reordering); q = 2 di/do; di/scl "
         "with scl at the centroid; f1 = sqrt(mean (di/scl - 1)^2); CPU: the process's CPU time, all "
-        "threads (the KD-tree queries use both cores), steadier than the wall time on a shared machine.",
+        "threads (the KD-tree queries use both cores), steadier than the wall time on a shared machine; "
+        "defects: the share of vertices whose triangle count is not an equilateral mesh's (`_valence`; the "
+        "box's padding included).",
         "",
         "| target | scaleref (m) | vertices | triangles | / expected | time (s) | CPU (s) | q min | q mean "
-        "| median di/scl | di/scl in [0.75, 1.25] | f1 |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| median di/scl | di/scl in [0.75, 1.25] | f1 | defects |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['target']:.0e} | {r['scaleref']:.3f} | {r['points']} | {r['triangles']} "
             f"| {r['triangles'] / r['expected']:.3f} | {r['seconds']:.2f} | {r['cpu']:.2f} | {r['qmin']:.3f} | {r['qmean']:.4f} "
-            f"| {r['med']:.4f} | {r['frac']:.4f} | {r['f1']:.4f} |"
+            f"| {r['med']:.4f} | {r['frac']:.4f} | {r['f1']:.4f} | {r['defects']:.3f} |"
         )
     lines += ["", "Target: 1e6 triangles in under 60 s on the 2-core machine (Gmsh: about 45 s there)."]
     return "\n".join(lines)
