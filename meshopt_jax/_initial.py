@@ -20,10 +20,8 @@ at 1.4e6 triangles (the end-to-end benchmark's 1e6 in the domain) on the shared 
 machine: 28.4 s of CPU instead of 58.8 s (three Qhull calls, float64 bars, 11 KD-tree
 queries before), same counts, q mean 0.968 instead of 0.960. What is left there: Qhull
 6.2 s, the 50 kNN steps 7.0 s, 6 KD-tree queries 4.2 s, the 15 edge steps 2.9 s, the flip
-repairs 2.5 s, the size field 2.1 s (all at the former 50 + 15 steps). Fewer steps cost
-quality: 20 + 5 left model2's final q mean at 0.964 instead of 0.971, f1 0.105 instead of
-0.085; more buy it, and the default is now 200 + 60 (`InitialMeshOptions`: q mean 0.980,
-f1 0.073 on model2, for 73 s of CPU at 1e6 instead of 31 s).
+repairs 2.5 s, the size field 2.1 s (all at the former 50 + 15 steps). The default is
+200 + 60 steps (`InitialMeshOptions`, measured there on the banded start).
 
 Here ``h = sqrt(3) * scl`` is the edge length of an equilateral triangle whose inscribed
 diameter is ``scl``.

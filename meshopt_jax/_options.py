@@ -278,19 +278,14 @@ class InitialMeshOptions:
             this wide; the default padding grows with it.
         seed: the mesh is a deterministic function of the inputs and the seed.
         iterations, delaunay_iterations: DistMesh steps on nearest-neighbour bars, then
-            on Delaunay edges. The steps also anneal the start's valence defects (5-7
-            pairs the later flips only move along, where 86 % of the shape loss sits;
-            issue 21): on model2 at 1e5 triangles 50/15 leave 24 % of the vertices
-            defects, 200/60 14 %, 400/120 12 % (Gmsh's mesh: 8 %). Measured at the
-            built-in sizes (model1, zigzag_smooth, model2) and model2 at 1e4, 200/60
-            against 50/15: q mean 0.9805/0.9806/0.9795/0.9835 against
-            0.9724/0.9754/0.9712/0.9770, f1 0.068/0.069/0.073/0.061 against
-            0.084/0.076/0.085/0.074, smallest di/scl 0.66/0.66/0.61/0.73 against
-            0.62/0.62/0.62/0.69, zigzag_smooth's q min 0.680 (0.774) and its domain
-            0.032 scl off (0.102, "curves off"); model2 at 1e5: q mean 0.9847 (0.9784),
-            f1 0.059 (0.074). 400/120 adds +0.002 q mean and -0.004 f1 for twice the
-            cost; 200/60 costs about 4 s CPU more at 1e5 and 42 s more at 1e6 (73 s
-            against 31 s), which is why it is not 400/120 (issue 18).
+            on Delaunay edges. On the banded start (`_seeding`) they even out its seams
+            and the curves' neighbourhoods; its defects are already few. Model2, 200/60
+            against 50/15, the default pipeline: at 1e4 triangles q mean 0.9891 / 0.9879,
+            smallest di/scl 0.644 / 0.668; at 1e5 0.9953 / 0.9952, di/scl 0.666 / 0.623;
+            at 1e6 di/scl 0.698 / 0.612 (Gmsh's 0.633), q mean 0.9986 both, f1 0.031
+            both. So 200/60, for about 4 s more of CPU at 1e5 and 40 s at 1e6 (issue 18).
+            (On the former dithered start they also annealed its defects: 24 % of the
+            vertices at 50/15, 14 % at 200/60, 12 % at 400/120 on model2 at 1e5.)
         on_curves: seed vertices along every curve at the local spacing, one on every
             corner and junction; False is the thesis's start (MESH2D without the curves).
         max_triangles, allow_large: refuse more than about ``max_triangles`` expected

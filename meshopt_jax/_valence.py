@@ -5,8 +5,10 @@ boundary or on either side of a straight curve: as many as its angle sum over 60
 A vertex with one triangle fewer ("5") or more ("7") is a defect, and its triangles cannot
 all be equilateral, whatever the optimiser does with the vertices. Most defects in a
 relaxed mesh come as 5-7 pairs (dislocations), which flips only move along (issue 21).
-Measured on model2 at 1e5 triangles (``defect_census``): 29 % of our vertices are defects,
-8.2 % of Gmsh's; 61 % of our triangles touch one and hold 86 % of the loss 1 - q mean.
+Measured on model2 at 1e5 triangles (``defect_census``): with the former dithered start
+29 % of our vertices were defects at 50 + 15 DistMesh steps and 18 % at 200 + 60, against
+8.2 % of Gmsh's, and the triangles touching one held 75-86 % of the loss 1 - q mean; the
+banded start (`_seeding`) leaves 3.0 %.
 """
 
 from __future__ import annotations
