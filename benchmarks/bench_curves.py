@@ -5,8 +5,9 @@ On each model: the sharp zigzag (teeth below the element size), the faulted exam
 the built-in model2, zigzag_smooth and model1, and a layer closing to 30 m under 100 m elements.
 Both meshers get the same domain, curves and velocity size field (eq. 5-1); each mesh is
 scored by the same ``quality_report`` against that size field. Columns: triangles, wall
-time, q min, q mean, f1 (the rms of di/scl - 1 against the velocity's scl: with follow="refine"
-the size is lowered on purpose where a curve needs it, which f1 counts as error), the largest distance of any curve (as given) from the mesh edges in
+time, q min, q mean, f1 (the rms of di/scl - 1 against the velocity's scl: with
+follow="refine" the size is lowered on purpose where a curve needs it, which f1 counts as
+error), the largest distance of any curve (as given) from the mesh edges in
 scl, the smallest di/scl, the assembled P1 time step, the vertices outside the domain curve
 and the boundary vertices with one triangle away from its corners under 100 degrees
 (`boundary_check`), and our status.

@@ -177,6 +177,7 @@ def _median_run(tool: str, scaleref: float, n: int) -> dict:
 
 
 def run(sizes, repeats: int = 3) -> tuple[str, list[dict]]:
+    repeats = max(1, int(repeats))
     version = gmsh_available()
     rows = [
         "| target | scaleref (m) | tool | triangles | wall (s) | ours / Gmsh time | peak RSS (MB) | RSS after imports (MB) "
@@ -214,11 +215,12 @@ def run(sizes, repeats: int = 3) -> tuple[str, list[dict]]:
     body = (
         f"`python -m benchmarks.bench_end_to_end --sizes {' '.join(f'{s:.0e}' for s in sizes)} --repeats {repeats}`; "
         f"{machine()}.\n\n"
-        f"Wall times are the median of {repeats} runs below {ONCE_FROM:.0e} triangles (each tool; the runs' walls in "
-        "the JSON records), one run from there on.\n\n"
-        "Built-in model2 (three interfaces), scaleref chosen so that `expected_triangles` over the domain hits the "
+        + (f"Wall times are the median of {repeats} runs per tool below {ONCE_FROM:.0e} triangles, one run from "
+           "there on.\n\n" if repeats > 1 else "One run per tool and size.\n\n")
+        + "Built-in model2 (three interfaces), scaleref chosen so that `expected_triangles` over the domain hits the "
         "target; one fresh process per mesh. meshopt_jax: `mesh_model(model, curves, size=field, options=Options().replace(allow_large=True))` "
-        "with the defaults (initial mesh, stage 1, stage 2 rounds, snapping, trimming), wall time including JAX "
+        "with the defaults (initial mesh, stage 1, stage 2 rounds unless the start is seeded on the curves, "
+        "snapping and polish, trimming), wall time including JAX "
         "compilation. Gmsh: the domain polygon as an OCC surface fragmented by the interface polylines (embedded, "
         "conforming), mesh size sqrt(3) scl from a PostView background field on the size grid (sizes from points, "
         "boundary and curvature off), `generate(2)`; wall time from `initialize` to the extracted mesh. "

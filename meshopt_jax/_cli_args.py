@@ -188,7 +188,8 @@ def _add_option_args(run: argparse.ArgumentParser) -> None:
     run.add_argument("--max-steps", type=int, metavar="N",
                      help="step limit of each inner solve (default 200, or 400 with --no-snap); more is slower, rarely better")
     run.add_argument("--max-rounds", type=int, metavar="N",
-                     help=f"at most N stage-2 rounds (crossings, solve, flips) (default {d.stage2.max_rounds})")
+                     help=f"at most N stage-2 rounds (crossings, solve, flips) (default {d.stage2.max_rounds}); "
+                          "stage 2 is skipped on the default start, which has vertices on every curve")
     run.add_argument("--across", type=float, metavar="N",
                      help=f"elements across a gap where two curves come close, e.g. a pinch-out (default {d.curves.across:g}; 0: off)")
     run.add_argument("--follow", choices=("refine", "smooth", "off"),

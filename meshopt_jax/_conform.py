@@ -143,7 +143,8 @@ def snap_to_curves(
     A vertex near a curve corner, a curve end or a junction of two curves goes to that key
     point; the others to the closest point of their curve. Moves that would invert a
     triangle or bring its radius ratio below ``min_quality`` (where it was above) are
-    halved until none does; a vertex left off the curve stays unfixed.
+    halved until none does, then each vertex left short tries its whole move alone
+    (`_finish_alone`); a vertex left off the curve stays unfixed.
     """
     pts = mesh.points.copy()
     target = np.full_like(pts, np.nan)
@@ -195,7 +196,7 @@ def _finish_alone(pts, step, frac, moving, tri, fans, floor, rounds: int = 4) ->
     start, ids = fans
     frac = frac.copy()
     now = pts + frac[:, None] * step
-    for _ in range(rounds):
+    for _ in range(rounds):  # a move taken can make room for a neighbour's (a few rounds, not tuned)
         moved = 0
         for v in moving[frac[moving] < 1.0]:  # the short ones are few
             fan = ids[start[v] : start[v + 1]]

@@ -111,13 +111,13 @@ class SolveOptions:
         history_length: L-BFGS's number of stored (s, y) pairs.
         window, ftol: the convergence test: a solve has converged when its last ``window``
             accepted steps lowered the energy by at most ``ftol`` of its value (0 turns the
-            test off: the solve then runs to optimistix's tolerances or its budget). 20 and
+            test off: the solve then runs to optimistix's tolerances or its budget; the
+            polish solves use ``PolishOptions.polish_ftol`` unless it is None). 20 and
             1e-4 (measured on the built-in models against ftol=0: the same q min, q mean
             within 0.0004, f1 within 0.0014, smallest di/scl within 0.002 or better, fit
             within 0.001 scl; 838, 905, 1088 steps a run on model2, model1, zigzag_smooth
-            instead of 1200, 1183, 1200). Looser tests cut more (1e-3: 616 steps on model2)
-            but moved the fit to 0.047 scl; stage 2's solves still fall by 2-9 % over their
-            last 20 steps at the budget, so they run to it (issue 18: not converged).
+            instead of 1200, 1183, 1200). 1e-3 for every solve moved the fit to 0.047 scl
+            (dithered start, stage 2 run), which is why only the polish solves take it.
         progress_every: steps between two progress reports of a solve.
     """
 
@@ -172,9 +172,10 @@ class Stage2Options:
             With ``polish_ftol=1e-3``, against stage 2 and 1e-4 (banded start; the five
             built-in models, model2 at 1e4 and 1e5 triangles): q mean within 0.0014, f1
             within 0.0005, curve distance within 0.004 scl, smallest di/scl within 0.011
-            (zigzag 0.232 -> 0.211), q min within 0.003 (zigzag 0.603 -> 0.560, faulted
-            0.662 -> 0.728); steps a run 910 -> 221 (model2), 986 -> 380 (model1), 1262
-            -> 426 (1e4), 1021 -> 417 (1e5). False: stage 2 runs (the thesis's path).
+            and q min within 0.003, except zigzag (di/scl 0.232 -> 0.211, q min 0.603 ->
+            0.560) and faulted (q min 0.662 -> 0.728); steps a run 910 -> 221 (model2),
+            986 -> 380 (model1), 1262 -> 426 (1e4), 1021 -> 417 (1e5); the skip alone
+            takes 910 -> 574 and 1021 -> 622. False: stage 2 runs (the thesis's path).
         f3_decrease: a round whose f3 is not below this fraction of the last one's ends it.
         flip_trade: the valence flips' (q floor, kept fraction of q, q weight): a flip may
             leave the pair's worse q no lower than max(floor, kept * q), and a gain of

@@ -202,8 +202,8 @@ class Display:
         elif stage == "joins":  # curve ends moved onto other curves, before any stage
             self.line(f"{'joins':<22} {info.get('text', '')}")
         elif stage == "skipped":  # a stage that had nothing to do (stage 2 on a seeded start)
-            if self._stage is not None and not self._stage.pending:
-                self._end_stage(now)
+            if self._stage is not None:  # the stage before it ends; the next one opens its own bar
+                self._end_stage(now, opening=False)
             self.line(f"{STAGE_NAMES.get(info.get('stage'), info.get('stage')):<22} skipped: {info.get('text', '')}")
         elif stage == "done":
             self._end_stage(now, opening=False)

@@ -53,8 +53,9 @@ class MeshResult:
         status: "ok", or why the best valid mesh was returned instead of a converged one.
         untrimmed, untrimmed_layer: the mesh of the padded box before trimming, and its layers.
         scale: the length (m) the solver coordinates were divided by (a power of two).
-        fit_before_snap: the largest curve-to-mesh distance (units of scl) after stage 2,
-            before snapping: the thesis's result.
+        fit_before_snap: the largest curve-to-mesh distance (units of scl) before the
+            snap (after stage 2, the thesis's result, or after stage 1 where stage 2 is
+            skipped).
         joins: one ``Join`` per open-curve end moved onto another curve before meshing
             (``CurveOptions.join_tolerance``): curve, which end, the curve it now ends on,
             how far it moved.

@@ -160,7 +160,11 @@ def _interior_points(box: Box, hfun: HFun, rng: np.random.Generator) -> Float[np
 
     Band k holds the points where ``lo * BAND_RATIO^k <= h < lo * BAND_RATIO^(k + 1)`` of a
     lattice of spacing ``lo * BAND_RATIO^(k + 1/2)`` (so h is within a factor
-    ``sqrt(BAND_RATIO)`` of the spacing); all lattices share the seed's shift."""
+    ``sqrt(BAND_RATIO)`` of the spacing, but in the two outermost bands, which also take
+    the sizes the 257 x 257 grid sample missed); all lattices share the seed's shift.
+    Where two bands meet, the thinning leaves the seam a little short of points (3-7 %
+    of the density across a seam parallel to the rows, measured on a graded box), which
+    the DistMesh steps then close."""
     xmin, xmax, zmin, zmax = box
     g = np.stack(np.meshgrid(np.linspace(xmin, xmax, 257), np.linspace(zmin, zmax, 257)), -1).reshape(-1, 2)
     hg = hfun(g)
@@ -185,8 +189,7 @@ def _interior_points(box: Box, hfun: HFun, rng: np.random.Generator) -> Float[np
         hp = hfun(lat)
         parts.append(lat[(hp >= edges[k]) & (hp < edges[k + 1])])
     pin = np.concatenate(parts)
-    hin = hfun(pin)
-    pin, hin = _thinned(pin, hin, SEAM_GAP)
+    pin, hin = _thinned(pin, hfun(pin), SEAM_GAP)
     # keep interior points off the box by about half a lattice row
     dist = np.minimum.reduce([pin[:, 0] - xmin, xmax - pin[:, 0], pin[:, 1] - zmin, zmax - pin[:, 1]])
     return pin[dist > 0.45 * hin]
@@ -196,11 +199,17 @@ def _thinned(p: Float[np.ndarray, "n 2"], h: Float[np.ndarray, " n"], gap: float
     """``(p, h)`` without the points closer than ``gap * h`` (the smaller h of the pair) to
     a point kept before them (greedy in index order). Only points on different lattices
     come that close: one lattice's points are a spacing apart."""
-    pairs = cKDTree(p).query_pairs(gap * float(h.max()), output_type="ndarray")  # (k, 2), i < j
+    # a close pair is nearer than gap * (the smaller h): at most a few such neighbours, so
+    # the 8 nearest suffice (one radius for all would pair a fine point with every point
+    # within gap * max h: 17 M pairs for a size ratio of 20)
+    d, j = cKDTree(p).query(p, k=min(9, len(p)), distance_upper_bound=gap * float(h.max()))  # (n, 9)
+    i = np.broadcast_to(np.arange(len(p))[:, None], j.shape)
+    ok = (j < len(p)) & (j > i)
+    i, j, d = i[ok], j[ok], d[ok]
+    close = d < gap * np.minimum(h[i], h[j])
+    pairs = np.column_stack([i[close], j[close]])
     if not len(pairs):
         return p, h
-    d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
-    pairs = pairs[d < gap * np.minimum(h[pairs[:, 0]], h[pairs[:, 1]])]
     drop = np.zeros(len(p), bool)
     for i, j in pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]:  # a few per seam point
         if not drop[i]:

@@ -82,11 +82,19 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
 
 
 def _seeded(problem: Problem, state: MeshState) -> bool:
-    """Whether every curve has at least two fixed vertices on it (within round-off): the
-    start ``initial_mesh`` seeds with ``on_curves``, which stage 1 held (host)."""
+    """Whether every curve carries fixed vertices (within round-off) at least half as
+    many as an edge of the local size every step would put there (integral ds / h,
+    h = sqrt(3) scl): the start ``initial_mesh`` seeds with ``on_curves``, which stage 1
+    held; a user's mesh whose only fixed vertices are its boundary does not pass (host)."""
     y = problem.to_solver(state.points[state.fixed])
     tol = 1e-9 * float(np.ptp(problem.to_solver(state.points), axis=0).max())
-    return all(np.count_nonzero(c.project(y).distance <= tol) >= 2 for c in problem.scaled_curves)
+    for curve, scaled in zip(problem.curves, problem.scaled_curves):
+        loop = curve.loop_points()
+        mid, ds = 0.5 * (loop[1:] + loop[:-1]), np.linalg.norm(np.diff(loop, axis=0), axis=1)
+        wanted = float(np.sum(ds / (np.sqrt(3.0) * problem.size.sample(mid))))
+        if np.count_nonzero(scaled.project(y).distance <= tol) < max(2.0, 0.5 * wanted):
+            return False
+    return True
 
 
 def _curve_vertices(problem: Problem, state: MeshState) -> tuple[np.ndarray, dict[str, np.ndarray]]:

@@ -48,7 +48,8 @@ class MeshState:
         poly_bucket, slide_bucket: the padded sizes of the crossing polygons and of the
             sliding vertices; they only grow, so one compiled solve serves all rounds.
         flips, collapses: edge flips and boundary collapses so far.
-        fit_before_snap: the largest curve-to-mesh distance (units of scl) after stage 2.
+        fit_before_snap: the largest curve-to-mesh distance (units of scl) before the
+            snap (after stage 2, or stage 1 where stage 2 is skipped).
     """
 
     points: Float[np.ndarray, "n 2"]

@@ -10,7 +10,7 @@ import pytest
 from meshopt_jax import _regions as regions, examples, _geometry as geometry, mesh_model, quality_report, _sizing as sizing
 from meshopt_jax._curves import Curve
 from meshopt_jax._initial import initial_mesh
-from meshopt_jax._mesh import Mesh, radius_ratios_host, signed_areas_host
+from meshopt_jax._mesh import Mesh, radius_ratios_host
 from meshopt_jax import MeshoptError, Options, optimize
 from meshopt_jax._options import InitialMeshOptions
 from meshopt_jax._sizing import VelocityModel
@@ -122,6 +122,7 @@ def test_stage1_skips_f3_and_stage2_evaluates_it(small_runs):
     *_, runs = small_runs
     hist = runs["exact"].records
     assert hist[0].stage == "stage1" and not np.any(hist[0].f3)
+    assert any(h.stage == "stage2" for h in hist)  # the thesis's start: stage 2 runs
     assert all(np.asarray(h.f3).max() > 0 for h in hist if h.stage == "stage2")
 
 

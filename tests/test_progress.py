@@ -10,8 +10,14 @@ from meshopt_jax._progress import Display, describe_result, reporter
 from meshopt_jax._records import RESULTS
 
 
-def _feed(progress):
-    """The events of one main-job run, as _initial and the pipeline send them."""
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def _feed(progress, skip_stage2=False):
+    """The events of one main-job run, as _initial and the pipeline send them (stage 2
+    reported as skipped, as on a seeded start, with ``skip_stage2``)."""
     init, opt = reporter(progress, "initial mesh"), reporter(progress, "optimise")
     init("points", 0, 50, {"points": 900, "boundary": 100, "seconds": 0.01})
     for i in range(1, 66):
@@ -22,7 +28,9 @@ def _feed(progress):
     for ev in (100, 200):
         opt("stage1", 0, 1, {"round": 0, "evaluations": ev, "energy": 0.9})
     opt("stage1", 0, 1, {"round": 0, **end, "result": "nonlinear_max_steps_reached"})
-    for rnd, result in enumerate(("successful", "nonlinear_max_steps_reached")):
+    if skip_stage2:
+        opt("skipped", 0, 1, {"stage": "stage2", "text": "the start has vertices on every curve"})
+    for rnd, result in enumerate(() if skip_stage2 else ("successful", "nonlinear_max_steps_reached")):
         opt("stage2", rnd, 1, {"round": rnd, "evaluations": 100, "energy": 0.8})
         opt("stage2", rnd, 1, {"round": rnd, **end, "f3": 0.01, "result": result})
     for rnd in range(3):
@@ -45,6 +53,20 @@ def test_plain_lines_one_per_stage():
     assert "/1" not in text and "smooth" not in text and "nonlinear" not in text
 
 
+@pytest.mark.parametrize("live", [False, True])
+def test_a_skipped_stage_gets_its_line_in_order(live):
+    out = _Terminal() if live else io.StringIO()
+    with Display(stream=out) as display:
+        _feed(display, skip_stage2=True)
+    text = out.getvalue()
+    # the stage lines (a live display also draws bars between them)
+    order = [text.find(line) for line in ("stage 1 (size, shape)  1 solve", "stage 2 (+ curve fit)  skipped: the start has",
+                                          "snap and polish        3 rounds", "done                   1,590")]
+    assert -1 not in order and order == sorted(order), text
+    if not live:
+        assert len(text.splitlines()) == 5
+
+
 def test_quiet_and_verbose():
     out = io.StringIO()
     _feed(Display(stream=out, verbosity=0))
@@ -52,11 +74,6 @@ def test_quiet_and_verbose():
     out = io.StringIO()
     _feed(Display(stream=out, verbosity=2))
     assert len(out.getvalue().splitlines()) > 60  # every event
-
-
-class _Terminal(io.StringIO):
-    def isatty(self):
-        return True
 
 
 def test_live_bars_on_a_terminal_end_with_the_stage_lines():

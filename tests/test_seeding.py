@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial import Delaunay, cKDTree
 
 from meshopt_jax import _seeding as seeding
-from meshopt_jax._seeding import BAND_RATIO, SEAM_GAP, SQRT3, seed_points
+from meshopt_jax._seeding import BAND_RATIO, SQRT3, seed_points
 from meshopt_jax._valence import valence_excess
 
 BOX = (0.0, 100.0, 0.0, 60.0)
@@ -48,19 +48,21 @@ def test_two_bands_have_their_defects_along_the_seam_only():
     assert np.all(np.abs(p[bad, 0] - seam) < 2 * h1)
 
 
-@pytest.mark.parametrize("grade", [0.0, 0.3])
-def test_count_follows_the_equilateral_density(grade):
+@pytest.mark.parametrize("grade, seed", [(0.0, 0), (0.3, 0), (0.3, 1), (0.3, 2)])
+def test_count_follows_the_equilateral_density(grade, seed):
     def hfun(x):
         return 1.5 * (1.0 + grade * x[:, 1] / 60.0)
 
-    p = interior(hfun)
+    p = interior(hfun, seed)
     # the integral of 2 / (sqrt(3) h^2) over the box less the margin of about h / 2 along its
     # sides that no interior point takes (the box-side points go there)
     z = np.linspace(0, 60, 2001)
     h = hfun(np.c_[np.zeros_like(z), z])
     per_z = 2 / (SQRT3 * h**2) * (100.0 - h)
     expected = np.trapezoid(per_z, z) - 2 / (SQRT3 * h[0]) * 0.5 - 2 / (SQRT3 * h[-1]) * 0.5
-    assert len(p) == pytest.approx(expected, rel=0.03)
+    # the seams between bands come out a little short of points (up to 3.1 % over seeds
+    # 0-2 here; the DistMesh steps close them)
+    assert len(p) == pytest.approx(expected, rel=0.04)
 
 
 def test_no_two_points_crowd_across_a_graded_field():
@@ -69,9 +71,10 @@ def test_no_two_points_crowd_across_a_graded_field():
 
     p = interior(hfun)
     h = hfun(p)
-    pairs = cKDTree(p).query_pairs(SEAM_GAP * h.max(), output_type="ndarray")
+    pairs = cKDTree(p).query_pairs(0.5 * h.max(), output_type="ndarray")
     d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
-    assert np.all(d >= SEAM_GAP * np.minimum(h[pairs[:, 0]], h[pairs[:, 1]]) - 1e-12)
+    # half an edge: a sliver's worth closer than any triangle the smoother starts from
+    assert np.all(d >= 0.5 * np.minimum(h[pairs[:, 0]], h[pairs[:, 1]]))
 
 
 def test_thinning_keeps_the_first_of_a_close_pair():
