@@ -111,12 +111,27 @@ def _optimize(mesh, domain, curves, joins, size, fixed, options, progress, targe
     problem = Problem.build(mesh, curves, domain, target, options, progress, velocity_size=size)
     state = MeshState(mesh.points, np.asarray(mesh.triangles), np.asarray(fixed, bool),
                       slide_bucket=problem.initial_slide_bucket())
-    records: list[SolveRecord] = []
-    for stage in (stages.stage1, stages.stage2, stages.snap, stages.polish):
+    state, records = stages.stage1(problem, state)
+    result = _after_stage1(problem, state, records)
+    if result.status.startswith("curves off") and stages.skips_stage2(problem, state):
+        # The snap alone can leave a curve off where the seeds it started from were not
+        # enough (the README's own-model example, through the command line's size
+        # limits: its domain 0.16 scl off); stage 2 then runs after all, from stage 1's mesh.
+        problem.report("rerun", {"stage": "stage2", "text": f"run after all: the snap alone left {result.status}"})
+        forced = dataclasses.replace(problem, options=problem.options.replace(skip_seeded=False))
+        result = _after_stage1(forced, state, records)
+    mesh = result.mesh
+    problem.report("done", {"triangles": mesh.n_triangles, "points": mesh.n_points, "status": result.status})
+    return dataclasses.replace(result, joins=joins, curves=tuple(curves))
+
+
+def _after_stage1(problem: Problem, state: MeshState, records: list[SolveRecord]) -> MeshResult:
+    """Stage 2, snap, polish and finish from stage 1's ``state`` and ``records``."""
+    records = list(records)
+    for stage in (stages.stage2, stages.snap, stages.polish):
         state, new = stage(problem, state)
         records.extend(new)
-    result = stages.finish(problem, state, records)
-    return dataclasses.replace(result, joins=joins, curves=tuple(curves))
+    return stages.finish(problem, state, records)
 
 
 def mesh_model(

@@ -201,10 +201,11 @@ class Display:
             self._advance(i / n if n else 0.0)
         elif stage == "joins":  # curve ends moved onto other curves, before any stage
             self.line(f"{'joins':<22} {info.get('text', '')}")
-        elif stage == "skipped":  # a stage that had nothing to do (stage 2 on a seeded start)
+        elif stage in ("skipped", "rerun"):  # stage 2 skipped on a seeded start, or run after all
             if self._stage is not None:  # the stage before it ends; the next one opens its own bar
                 self._end_stage(now, opening=False)
-            self.line(f"{STAGE_NAMES.get(info.get('stage'), info.get('stage')):<22} skipped: {info.get('text', '')}")
+            word = "skipped: " if stage == "skipped" else ""
+            self.line(f"{STAGE_NAMES.get(info.get('stage'), info.get('stage')):<22} {word}{info.get('text', '')}")
         elif stage == "done":
             self._end_stage(now, opening=False)
             self.line(f"{'done':<22} {info.get('triangles', 0):,} triangles, status {info.get('status', '?')}")

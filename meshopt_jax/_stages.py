@@ -20,7 +20,7 @@ from ._result import LastSolve, MeshResult
 from ._state import MeshState
 from ._transitions import chain_edges, collapse_boundary, flip, inner_solve, polygons
 
-__all__ = ["stage1", "stage2", "snap", "polish", "finish"]
+__all__ = ["stage1", "stage2", "snap", "polish", "finish", "skips_stage2"]
 
 Records = list[SolveRecord]
 
@@ -50,7 +50,7 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
     if not problem.with_fit:
         return state, []
     opt = problem.options
-    if opt.stage2.skip_seeded and opt.polish.snap and _seeded(problem, state):
+    if skips_stage2(problem, state):
         problem.report("skipped", {"stage": "stage2", "text": "the start has vertices on every curve; the snap fits them"})
         return state, []
     w1, w2, w3 = opt.energy.weights
@@ -79,6 +79,13 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
             break
         f3_prev = f3_new
     return state, records
+
+
+def skips_stage2(problem: Problem, state: MeshState) -> bool:
+    """Whether ``stage2`` leaves ``state`` (after stage 1) as it is: ``skip_seeded``, snapping
+    on, and every curve seeded (`_seeded`)."""
+    opt = problem.options
+    return bool(problem.with_fit and opt.stage2.skip_seeded and opt.polish.snap and _seeded(problem, state))
 
 
 def _seeded(problem: Problem, state: MeshState) -> bool:
@@ -246,7 +253,6 @@ def finish(problem: Problem, state: MeshState, records: Records) -> MeshResult:
     status = _status(records, cut)
     if status == "ok":
         status = _conformity(cut, problem)
-    problem.report("done", {"triangles": cut.n_triangles, "points": cut.n_points, "status": status})
     return MeshResult(
         mesh=cut,
         layer=layer.astype(np.int32),

@@ -142,3 +142,24 @@ def test_polish_solves_stop_on_their_own_energy_test():
     _, strict = _run(skip_seeded=True, polish_ftol=1e-5)
     assert sum(r.steps for r in strict.records if r.stage == "snap") > sum(r.steps for r in snaps)
 
+
+
+def test_stage_2_runs_after_all_when_the_snap_alone_leaves_a_curve_off(monkeypatch):
+    """A skipped stage 2 whose result is "curves off" is run after all, from stage 1's
+    mesh (the slow test_cli run of the README's own model meets such a case)."""
+    from meshopt_jax import _stages as stages
+
+    real, calls, events = stages._conformity, [], []
+
+    def first_off(mesh, problem):
+        calls.append(1)
+        return "curves off: domain 0.16 scl from the edges" if len(calls) == 1 else real(mesh, problem)
+
+    monkeypatch.setattr(stages, "_conformity", first_off)
+    ex = examples.load(SMALL["name"])
+    res = mesh_model(ex.model, ex.curves, scaleref=SMALL["scaleref"],
+                     progress=lambda stage, i, n, info: events.append((stage, info)))
+    assert len(calls) == 2 and res.status == "ok"
+    assert _stage2(res) and [r.stage for r in res.records].count("stage1") == 1
+    assert [stage for stage, _ in events].count("rerun") == 1
+    assert [info["status"] for stage, info in events if stage == "done" and "status" in info] == ["ok"]
