@@ -175,7 +175,8 @@ class Stage2Options:
             and q min within 0.003, except zigzag (di/scl 0.232 -> 0.211, q min 0.603 ->
             0.560) and faulted (q min 0.662 -> 0.728); steps a run 910 -> 221 (model2),
             986 -> 380 (model1), 1262 -> 426 (1e4), 1021 -> 417 (1e5); the skip alone
-            takes 910 -> 574 and 1021 -> 622. False: stage 2 runs (the thesis's path).
+            takes 910 -> 574 and 1021 -> 622. A result left "curves off" by the snap
+            alone is made again with stage 2 (`_pipeline`). False: stage 2 always runs.
         f3_decrease: a round whose f3 is not below this fraction of the last one's ends it.
         flip_trade: the valence flips' (q floor, kept fraction of q, q weight): a flip may
             leave the pair's worse q no lower than max(floor, kept * q), and a gain of
