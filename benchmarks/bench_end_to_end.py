@@ -248,7 +248,7 @@ def main(argv=None):
         tool, s = args.worker[0], float(args.worker[1])
         print(json.dumps(worker_meshopt(s) if tool == "meshopt" else worker_gmsh(s)))
         return
-    body, _ = run(args.sizes, max(1, args.repeats))
+    body, _ = run(args.sizes, args.repeats)
     print(body)
     if not args.no_write:
         write_section("End to end against Gmsh", body)

@@ -187,9 +187,9 @@ def _interior_points(box: Box, hfun: HFun, rng: np.random.Generator) -> Float[np
         a, b = np.maximum(near.min(0) - cell, (xmin, zmin)), np.minimum(near.max(0) + cell, (xmax, zmax))
         lat = _hex_lattice((a[0], b[0], a[1], b[1]), lo * BAND_RATIO ** (k + 0.5), shift)
         hp = hfun(lat)
-        parts.append(lat[(hp >= edges[k]) & (hp < edges[k + 1])])
-    pin = np.concatenate(parts)
-    pin, hin = _thinned(pin, hfun(pin), SEAM_GAP)
+        inband = (hp >= edges[k]) & (hp < edges[k + 1])
+        parts.append((lat[inband], hp[inband]))
+    pin, hin = _thinned(np.concatenate([q for q, _ in parts]), np.concatenate([h for _, h in parts]), SEAM_GAP)
     # keep interior points off the box by about half a lattice row
     dist = np.minimum.reduce([pin[:, 0] - xmin, xmax - pin[:, 0], pin[:, 1] - zmin, zmax - pin[:, 1]])
     return pin[dist > 0.45 * hin]
@@ -202,7 +202,10 @@ def _thinned(p: Float[np.ndarray, "n 2"], h: Float[np.ndarray, " n"], gap: float
     # a close pair is nearer than gap * (the smaller h): at most a few such neighbours, so
     # the 8 nearest suffice (one radius for all would pair a fine point with every point
     # within gap * max h: 17 M pairs for a size ratio of 20)
-    d, j = cKDTree(p).query(p, k=min(9, len(p)), distance_upper_bound=gap * float(h.max()))  # (n, 9)
+    if len(p) < 2:
+        return p, h
+    # the 2nd to 9th nearest (the 1st is the point itself); a missing one has index len(p)
+    d, j = cKDTree(p).query(p, k=np.arange(2, 10), distance_upper_bound=gap * float(h.max()))  # (n, 8)
     i = np.broadcast_to(np.arange(len(p))[:, None], j.shape)
     ok = (j < len(p)) & (j > i)
     i, j, d = i[ok], j[ok], d[ok]
@@ -211,9 +214,9 @@ def _thinned(p: Float[np.ndarray, "n 2"], h: Float[np.ndarray, " n"], gap: float
     if not len(pairs):
         return p, h
     drop = np.zeros(len(p), bool)
-    for i, j in pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]:  # a few per seam point
-        if not drop[i]:
-            drop[j] = True
+    for a, b in pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]:  # a few per seam point
+        if not drop[a]:
+            drop[b] = True
     return p[~drop], h[~drop]
 
 

@@ -90,3 +90,8 @@ def test_the_seed_shifts_the_lattice():
     c = interior(lambda x: np.full(len(x), 2.0), seed=0)
     np.testing.assert_array_equal(a, c)
     assert not (len(a) == len(b) and np.allclose(a, b))
+
+
+def test_a_box_smaller_than_one_spacing_gets_no_interior_point():
+    _, _, pin = seed_points((0.0, 1.0, 0.0, 1.0), lambda x: np.full(len(x), 5.0), np.random.default_rng(0))
+    assert pin.shape == (0, 2)
