@@ -13,7 +13,7 @@ import weakref
 from collections.abc import Sequence
 
 import numpy as np
-from jaxtyping import Float, Int
+from jaxtyping import Bool, Float, Int
 from scipy.spatial import cKDTree
 
 from ._curves import Curve
@@ -138,15 +138,31 @@ def nearest_edge_distance(
     return best, which
 
 
-def _inside_mesh(mesh: Mesh, points: np.ndarray) -> np.ndarray:
-    """Whether each point lies in some triangle (boundary included, exact). Host.
+def _edge_distance(mesh: Mesh, points: Float[np.ndarray, "k 2"]) -> tuple[Float[np.ndarray, " k"], Bool[np.ndarray, " k"]]:
+    """Distance from each point to the nearest mesh edge, and whether the point lies on
+    the mesh (boundary included). Host, exact.
 
-    The crossing search's point location: ten times faster than matplotlib's trifinder
-    at 1e5 triangles, and it accepts any valid mesh.
-    """
+    In a mesh whose triangles do not overlap (a `Mesh` is counter-clockwise; a folded one
+    is not looked for) the nearest edge to a point of triangle T is one of T's three: a
+    segment from the point to any other edge leaves T through one of them. So each
+    point is located (the crossing search's exact point location, ten times faster than
+    matplotlib's trifinder at 1e5 triangles) and measured against its triangle's edges;
+    the points off the mesh go to `nearest_edge_distance`. On the end-to-end benchmark's
+    1e6 start (model2, 1.4e6 triangles, 3.2e5 samples on its four curves) this took the
+    four curves' fit from 10.1 s to 2.7 s, the same values (before: a KD-tree over 2e6
+    edge midpoints, 16 candidates a point, and the point location besides)."""
     from ._locate import locate_points
 
-    return locate_points(mesh, points)[0] >= 0
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    t = locate_points(mesh, pts)[0]
+    on = t >= 0
+    dist = np.empty(len(pts))
+    v = mesh.triangles[t[on]]  # (k_on, 3)
+    p, q = mesh.points, pts[on]
+    dist[on] = np.min([_segment_distance(q, p[v[:, k]], p[v[:, (k + 1) % 3]]) for k in range(3)], axis=0)
+    if not on.all():
+        dist[~on] = nearest_edge_distance(mesh, pts[~on])[0]
+    return dist, on
 
 
 def _subdivide(curve: Curve, spacing: float) -> np.ndarray:
@@ -183,6 +199,7 @@ def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | 
     if spacing is None:
         spacing = _default_spacing(curve, size)
     dense = _subdivide(curve, spacing)
+    dist, on = _edge_distance(mesh, dense)
     if curve.closed:
         loop = np.vstack([dense, dense[:1]])
         seg = np.linalg.norm(np.diff(loop, axis=0), axis=1)
@@ -191,7 +208,7 @@ def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | 
     else:
         seg = np.linalg.norm(np.diff(dense, axis=0), axis=1)
         weight = 0.5 * (np.r_[0.0, seg] + np.r_[seg, 0.0])
-        inside = _inside_mesh(mesh, dense)
+        inside = on
         keep = np.zeros(len(dense), dtype=bool)
         if inside.any():
             first, last = np.flatnonzero(inside)[[0, -1]]
@@ -206,7 +223,7 @@ def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | 
     if len(pts) == 0:
         nan = float("nan")
         return {"max": nan, "mean": nan, f"frac_within_{FIT_TOLERANCE}": nan, "length": 0.0, "samples": 0}
-    dist, _ = nearest_edge_distance(mesh, pts)
+    dist = dist[keep]
     rel = dist / size.sample(pts)
     total = float(np.sum(w))
     return {

@@ -14,6 +14,7 @@ expression (:func:`side`), so all decisions about one (segment, vertex) pair agr
 from __future__ import annotations
 
 import dataclasses
+import weakref
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -119,12 +120,35 @@ def search_mesh(mesh_or_points_triangles) -> SearchMesh:
     """The search's view of a Mesh, a ``(points, triangles)`` pair (or a SearchMesh, as is).
 
     A Mesh supplies its cached neighbours and vertex-triangle CSR, so repeated searches on
-    one mesh (or on its ``with_points`` copies) build them once; a pair builds them anew.
-    Refuses triangles that are not counter-clockwise with positive area.
+    one mesh (or on its ``with_points`` copies) build them once, and the whole view is
+    kept per Mesh object; a pair builds it anew. Refuses triangles that are not
+    counter-clockwise with positive area.
     """
     m = mesh_or_points_triangles
     if isinstance(m, SearchMesh):
         return m
+    if isinstance(m, Mesh):
+        # One per Mesh (immutable): the crossing search, the curve fit and point location
+        # on one mesh share it. At 1e6 triangles each build took 0.7 s (the centroid
+        # tree and the checks), 18 builds in a run of model2.
+        cached = _SEARCH_MESHES.get(m)
+        if cached is None:
+            cached = _search_mesh(m)
+            _SEARCH_MESHES[m] = cached
+        return cached
+    return _search_mesh(m)
+
+
+_SEARCH_MESHES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def clear_caches() -> None:
+    """Forget the search meshes (they also go with their meshes)."""
+    _SEARCH_MESHES.clear()
+
+
+def _search_mesh(m) -> SearchMesh:
+    """`search_mesh`, built anew."""
     if hasattr(m, "points") and hasattr(m, "triangles"):
         pts, tri = np.asarray(m.points, dtype=np.float64), np.asarray(m.triangles, dtype=np.int64)
     else:

@@ -330,3 +330,20 @@ def test_curve_weaving_along_the_boundary_terminates():
     curve = _C([[-1.0, eps], [1.0, -eps], [2.0, eps], [3.0, -eps], [4.0 + 1e-3, eps], [5.0, 0.5]])
     P = curve_polygons(mesh, curve)
     assert np.all(np.abs(_areas(mesh.points, P)) < 1e-6)
+
+
+def test_search_mesh_is_kept_per_mesh_and_not_shared_with_a_moved_copy(random_mesh):
+    from meshopt_jax._walker import search_mesh
+
+    mesh = random_mesh(200, 4)
+    assert search_mesh(mesh) is search_mesh(mesh)
+    q = np.random.default_rng(2).uniform([0, 0], [1000, 800], (300, 2))
+    t0, _, _ = locate_points(mesh, q)
+    # the same triangles moved by (50, 0): a point's triangle there is the one of the point
+    # moved back in the first mesh, not what the first mesh's (cached) tree would say
+    moved = mesh.with_points(mesh.points + [50.0, 0.0])
+    assert search_mesh(moved) is not search_mesh(mesh)
+    t1, _, _ = locate_points(moved, q + [50.0, 0.0])
+    np.testing.assert_array_equal(t1, t0)
+    t2, _, _ = locate_points(moved, q)
+    assert (t2 != t0).sum() > 100

@@ -146,6 +146,33 @@ def test_nearest_edge_distance_matches_brute_force(random_mesh):
     np.testing.assert_allclose(brute[np.arange(len(pts)), which], got, atol=1e-9)
 
 
+def _brute_edge_distance(mesh, pts):
+    e = mesh.edges()
+    a, b = mesh.points[e[:, 0]], mesh.points[e[:, 1]]
+    ab = b - a
+    t = np.clip(np.einsum("pek,ek->pe", pts[:, None] - a, ab) / np.sum(ab * ab, axis=1), 0, 1)
+    return np.linalg.norm(pts[:, None] - (a + t[..., None] * ab), axis=2).min(axis=1)
+
+
+def test_edge_distance_of_located_points_matches_brute_force(random_mesh):
+    from meshopt_jax._quality import _edge_distance
+
+    mesh = random_mesh(150, seed=3)
+    rng = np.random.default_rng(1)
+    # most points on the mesh (their own triangle's edges), some off it (the KD-tree path),
+    # and the vertices and edge midpoints themselves (distance 0; a midpoint of a boundary
+    # edge may round to just off the mesh)
+    e = mesh.edges()
+    pts = np.vstack([
+        rng.uniform([-100, -100], [1100, 900], (600, 2)),
+        mesh.points[:20],
+        0.5 * (mesh.points[e[:20, 0]] + mesh.points[e[:20, 1]]),
+    ])
+    dist, on = _edge_distance(mesh, pts)
+    assert on.sum() > 300 and (~on).sum() > 50 and on[600:620].all()
+    np.testing.assert_allclose(dist, _brute_edge_distance(mesh, pts), rtol=1e-12, atol=1e-9)
+
+
 def test_curve_on_edges_has_distance_zero_and_full_fraction():
     mesh = grid(10)
     # runs past the mesh on both ends: the outside parts are dropped
