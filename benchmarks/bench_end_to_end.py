@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import tempfile
 import time
 
 import numpy as np
@@ -51,11 +52,17 @@ def _quality(mesh, ex, field) -> dict:
     }
 
 
-def worker_meshopt(scaleref: float) -> dict:
+def worker_meshopt(scaleref: float, cache: str | None = None) -> dict:
+    """One mesh_model run; with ``cache`` a folder, JAX's persistent compilation cache
+    (and with it `_solve_store`'s exported solve loops) there, as the command line sets
+    it up, so a run after a first one on the same folder is warm."""
     t_import = time.perf_counter()
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    if cache:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     from meshopt_jax import Options, examples, mesh_model
     from meshopt_jax._sizing import size_field
 
@@ -167,32 +174,51 @@ def gmsh_available() -> str | None:
 ONCE_FROM = 1e6
 
 
-def _median_run(tool: str, scaleref: float, n: int) -> dict:
+# warm runs (a compilation cache filled by a first run) below this size: at 1e6 one more
+# pair of runs would add about 8 minutes, and compilation is a few percent of such a run
+WARM_BELOW = 1e6
+
+
+def _median_run(tool: str, scaleref: float, n: int, cache: str | None = None) -> dict:
     """The worker run n times in fresh processes: the first run's record (the meshes are
     deterministic) with ``wall`` the median of the n walls and ``walls`` all of them."""
-    runs = [run_worker(MODULE, ["--worker", tool, repr(scaleref)]) for _ in range(n)]
+    extra = ["--cache", cache] if cache else []
+    runs = [run_worker(MODULE, ["--worker", tool, repr(scaleref), *extra]) for _ in range(n)]
     if any("error" in r or "wall" not in r for r in runs):
         return next(r for r in runs if "error" in r or "wall" not in r)
     walls = [r["wall"] for r in runs]
     return {**runs[0], "wall": float(np.median(walls)), "walls": walls}
 
 
+def _warm_run(scaleref: float, n: int) -> dict:
+    """Ours on a fresh cache folder: one run to fill it (not timed), then n timed runs."""
+    with tempfile.TemporaryDirectory(prefix="meshopt_jax_bench_cache_") as cache:
+        first = run_worker(MODULE, ["--worker", "meshopt", repr(scaleref), "--cache", cache])
+        if "error" in first:
+            return first
+        return _median_run("meshopt", scaleref, n, cache)
+
+
 def run(sizes, repeats: int = 3) -> tuple[str, list[dict]]:
     repeats = max(1, int(repeats))
     version = gmsh_available()
     rows = [
-        "| target | scaleref (m) | tool | triangles | wall (s) | ours / Gmsh time | in solves (s) | evaluations | converged "
+        "| target | scaleref (m) | tool | triangles | wall (s) | ours / Gmsh time | warm cache: wall (s) | warm / Gmsh "
+        "| in solves (s) | evaluations | converged "
         "| peak RSS (MB) | RSS after imports (MB) "
         "| q min | q mean | f1 | smallest di/scl | max interface distance (scl) | dt assembled (ms) "
         "| dt (assembled) / Gmsh's | nodes / dt (1/s) | status |",
-        "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     records = []
     for target in sizes:
         s = scaleref_for(target)
         n = repeats if target < ONCE_FROM else 1
         ours = _median_run("meshopt", s, n)
+        warm = _warm_run(s, n) if target < WARM_BELOW else None
         theirs = _median_run("gmsh", s, n) if version else {"skipped": True}
+        if warm is not None and "wall" in warm and "wall" in ours:
+            ours = {**ours, "warm_wall": warm["wall"], "warm_walls": warm["walls"], "warm_solves_s": warm["solves_s"]}
         records.append({"target": target, "scaleref": s, "meshopt": ours, "gmsh": theirs})
         for r, other in ((ours, theirs), (theirs, None)):
             if "skipped" in r:
@@ -202,11 +228,16 @@ def run(sizes, repeats: int = 3) -> tuple[str, list[dict]]:
                 rows.append(f"| {target:.0e} | {s:.3f} | {'meshopt_jax' if other is not None else 'Gmsh'} | failed: {r['error'][-300:]!r} |")
                 continue
             ratio = f"{r['wall'] / other['wall']:.2f}" if other is not None and "wall" in other else ""
+            warm_cells = " | "
+            if "warm_wall" in r:
+                warm_ratio = f"{r['warm_wall'] / other['wall']:.2f}" if "wall" in other else ""
+                warm_cells = f"{r['warm_wall']:.1f} | {warm_ratio}"
             dt_ratio = f"{r['dt_assembled'] / other['dt_assembled']:.2f}" if other is not None and "dt_assembled" in other else ""
             ours_only = (f"{r['solves_s']:.1f} | {r['evaluations']} | {r['converged']} / {r['solves']}" if "solves" in r
                          else " | | ")
             rows.append(
-                f"| {target:.0e} | {s:.3f} | {r['tool']} | {r['triangles']} | {r['wall']:.1f} | {ratio} | {ours_only} | {r['maxrss_mb']:.0f} "
+                f"| {target:.0e} | {s:.3f} | {r['tool']} | {r['triangles']} | {r['wall']:.1f} | {ratio} | {warm_cells} | {ours_only} "
+                f"| {r['maxrss_mb']:.0f} "
                 f"| {r['rss_before_mb']:.0f} | {r['qmin']:.3f} | {r['qmean']:.4f} | {r['f1']:.4f} | {r['di_min']:.3f} "
                 f"| {r['curve_max']:.3f} | {1e3 * r['dt_assembled']:.4g} | {dt_ratio} | {r['nodes_per_dt']:.3g} "
                 f"| {r.get('status', 'ok')} |"
@@ -225,7 +256,10 @@ def run(sizes, repeats: int = 3) -> tuple[str, list[dict]]:
         "target; one fresh process per mesh. meshopt_jax: `mesh_model(model, curves, size=field, options=Options().replace(allow_large=True))` "
         "with the defaults (initial mesh, stage 1, stage 2 rounds unless the start is seeded on the curves, "
         "snapping and polish, trimming), wall time including JAX "
-        "compilation. Gmsh: the domain polygon as an OCC surface fragmented by the interface polylines (embedded, "
+        f"compilation. Warm cache (below {WARM_BELOW:.0e} triangles): the same run with JAX's persistent "
+        "compilation cache on a fresh folder (`jax_compilation_cache_dir`, min compile time 0, as the command "
+        "line sets it up; `_solve_store` keeps the exported solve loops there), filled by one untimed run first, "
+        "then the median of as many timed runs: what a second run of the same model and size costs. Gmsh: the domain polygon as an OCC surface fragmented by the interface polylines (embedded, "
         "conforming), mesh size sqrt(3) scl from a PostView background field on the size grid (sizes from points, "
         "boundary and curvature off), `generate(2)`; wall time from `initialize` to the extracted mesh. "
         + note + " Both meshes scored by `quality_report` with the same size field: q = 2 di/do, f1 = "
@@ -250,10 +284,11 @@ def main(argv=None):
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--repeats", type=int, default=3, help=f"runs per tool and size below {ONCE_FROM:.0e} (median wall)")
     ap.add_argument("--worker", nargs=2, metavar=("TOOL", "SCALEREF"))
+    ap.add_argument("--cache", help="worker: JAX's persistent compilation cache in this folder (ours only)")
     args = ap.parse_args(argv)
     if args.worker:
         tool, s = args.worker[0], float(args.worker[1])
-        print(json.dumps(worker_meshopt(s) if tool == "meshopt" else worker_gmsh(s)))
+        print(json.dumps(worker_meshopt(s, args.cache) if tool == "meshopt" else worker_gmsh(s)))
         return
     body, _ = run(args.sizes, args.repeats)
     print(body)
