@@ -175,7 +175,8 @@ ONCE_FROM = 1e6
 
 
 # warm runs (a compilation cache filled by a first run) below this size: at 1e6 one more
-# pair of runs would add about 8 minutes, and compilation is a few percent of such a run
+# pair of runs would add about 8 minutes, and compilation (6.3 s on the main job in
+# bench_second_run) is a few percent of such a run (250-350 s)
 WARM_BELOW = 1e6
 
 
