@@ -43,15 +43,21 @@ def parse(stderr: str) -> dict[str, float]:
     return out
 
 
-def _command(model: str, folder: str) -> list[str]:
+def _command(model: str, folder: str, extra=()) -> list[str]:
     return [sys.executable, "-c", "import sys; from meshopt_jax._cli import main; sys.exit(main())",
-            "run", model, "-o", str(Path(folder) / "mesh.msh")]
+            "run", model, "-o", str(Path(folder) / "mesh.msh"), *extra]
 
 
-def fresh_process(model: str, folder: str, cache: str) -> dict:
+# The fourth run: the same model 3 % coarser, on the same cache. Its start has other
+# array lengths; the command line's shape buckets (`SolveOptions.bucket`) let it find the
+# solves compiled for the first (on model2 3 % finer does not: it crosses a bucket).
+NEARBY = 1.03
+
+
+def fresh_process(model: str, folder: str, cache: str, extra=()) -> dict:
     env = dict(os.environ, MESHOPT_JAX_CACHE=cache, PYTHONPATH=str(HERE.parent))
     t0 = time.perf_counter()
-    proc = subprocess.run(_command(model, folder), capture_output=True, text=True, env=env, cwd=HERE.parent)
+    proc = subprocess.run(_command(model, folder, extra), capture_output=True, text=True, env=env, cwd=HERE.parent)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         return {"error": proc.stderr[-1000:]}
@@ -76,6 +82,10 @@ def run(model: str = "model2") -> tuple[str, dict]:
     with tempfile.TemporaryDirectory() as folder:
         cache = str(Path(folder) / "cache")
         cold, warm, warm2 = (fresh_process(model, folder, cache) for _ in range(3))
+        from meshopt_jax import examples
+
+        scaleref = NEARBY * examples.load(model).scaleref
+        nearby = fresh_process(model, folder, cache, ["--scaleref", repr(scaleref)])
         env = dict(os.environ, PYTHONPATH=str(HERE.parent))
         proc = subprocess.run([sys.executable, "-m", "benchmarks.bench_second_run", "--worker", model, folder],
                               capture_output=True, text=True, env=env, cwd=HERE.parent)
@@ -83,7 +93,8 @@ def run(model: str = "model2") -> tuple[str, dict]:
         if proc.returncode != 0 or not lines:
             return f"the in-process runs failed: {proc.stderr[-1000:]}", {}
         same = json.loads(lines[-1])
-    runs = {"first (empty cache)": cold, "second": warm, "third": warm2}
+    runs = {"first (empty cache)": cold, "second": warm, "third": warm2,
+            f"fourth: another size (scaleref {scaleref:.2f} m, {100 * (NEARBY - 1):.0f} % coarser)": nearby}
     bad = [k for k, r in runs.items() if "error" in r]
     if bad:
         return f"{bad[0]} run failed: {runs[bad[0]]['error']}", {}
@@ -102,13 +113,16 @@ def run(model: str = "model2") -> tuple[str, dict]:
     body = (
         f"`python -m benchmarks.bench_second_run`; {machine()}.\n\n"
         f"`meshopt-jax run {model} -o mesh.msh` in three fresh processes one after the other on one empty "
-        "cache folder (`MESHOPT_JAX_CACHE`), then twice in one process with the cache off, where the second run "
+        "cache folder (`MESHOPT_JAX_CACHE`), a fourth at another size on the same folder (the solves' arrays are "
+        "padded to shape buckets, `SolveOptions.bucket`, so a nearby size can find the compiled solves; the "
+        "stage-1 time less the solve says whether it did), then twice in one process with the cache off, where the second run "
         "reuses the solves compiled in memory: its stage 1 is the solve alone, what no cache can save. "
         "Times are the command's own (its progress lines; stage 1 as shown, the display rounds to 0.1 s), "
         "the process wall time from outside (imports included).\n\n" + "\n".join(rows) + "\n\n"
         f"Compilation in stage 1 (stage 1 less the solve): {cold['stage1'] - solve:.1f} s on the first run, "
         f"{warm['stage1'] - solve:.1f} s on the second: **{ratio:.1f}x** less. Over the whole run (finished, less the "
-        f"run that compiled nothing): {whole:.1f}x less.\n\n"
+        f"run that compiled nothing): {whole:.1f}x less. Another size: {nearby['stage1'] - solve:.1f} s "
+        "of stage 1 beside its solve.\n\n"
         "Target: the second run at least 3x faster in compilation than the first."
     )
     return body, {"runs": runs, "same_process": same, "ratio": ratio, "whole": whole}

@@ -92,7 +92,9 @@ def options_from_args(args: argparse.Namespace) -> Options:
 
     A value the options refuse raises `MeshoptError` naming the flag, not the option.
     """
-    options = Options()
+    # Solves padded to shape buckets: the command line keeps compiled solves between runs
+    # (`_cli._configure_jax`), which then serve nearby sizes too (`SolveOptions.bucket`).
+    options = Options().replace(bucket=True)
     for flag, (dest, name, convert) in _OPTION_FLAGS.items():
         given = getattr(args, dest, None)
         if given is None or given is False:

@@ -126,6 +126,14 @@ class SolveOptions:
             faulted 296 -> 298, q min 0.728 -> 0.662 on seed 0 but the same within 0.006
             on seeds 1-3.
         progress_every: steps between two progress reports of a solve.
+        bucket: pad every solve's vertex and triangle arrays to the next of eight sizes
+            per octave (`_problem.shape_bucket`: at most 12.5 % more), with fixed unused
+            vertices and masked copies of a triangle, so that meshes of nearby sizes share
+            one compiled solve (and, with JAX's persistent cache on, one exported loop on
+            disk, `_solve_store`). The padding is computed like the rest, so a solve costs
+            up to that much more; the command line turns it on (its cache outlives the
+            run), the Python API leaves it off. The meshes are the same up to rounding (the
+            sums run over longer arrays).
     """
 
     solver: str = "lbfgs"
@@ -137,9 +145,11 @@ class SolveOptions:
     window: int = 20
     ftol: float = 1e-3
     progress_every: int = 100
+    bucket: bool = False
 
     def __post_init__(self):
         _choice(self.solver, "solver", ("lbfgs", "bfgs"))
+        _set(self, bucket=_flag(self.bucket, "bucket"))
         _set(self, rtol=_number(self.rtol, "rtol"), atol=_number(self.atol, "atol"))
         if self.max_steps is not None:
             _set(self, max_steps=_integer(self.max_steps, "max_steps", low=1))

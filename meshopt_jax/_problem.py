@@ -24,7 +24,7 @@ from ._progress import reporter
 from ._solvers import SolverOptions, check_solver_size
 from ._state import frozen_array
 
-__all__ = ["Problem", "solver_scale", "check_inputs", "resolve_size", "stage_reporter", "at_key_points"]
+__all__ = ["Problem", "shape_bucket", "solver_scale", "check_inputs", "resolve_size", "stage_reporter", "at_key_points"]
 
 
 def solver_scale(size: sizing.SizeField, points: Float[np.ndarray, "n 2"]) -> float:
@@ -102,6 +102,21 @@ def stage_reporter(progress) -> Callable[[str, dict], None]:
     return lambda stage, info: report(stage, info.get("round", 0), info.get("rounds", 1), info)
 
 
+# Eight sizes per octave: at most 12.5 % of padding, and a size change of a few per cent
+# (another scaleref, curve or model of the same extent) usually keeps the bucket.
+BUCKETS_PER_OCTAVE = 8
+
+
+def shape_bucket(n: int) -> int:
+    """The padded length for ``n`` entries: the next multiple of 2^(k - 3) at or above n,
+    where 2^k <= n < 2^(k + 1) (eight sizes per octave; n itself below 16). Host."""
+    n = int(n)
+    if n < 2 * BUCKETS_PER_OCTAVE:
+        return n
+    step = 1 << (n.bit_length() - 1 - BUCKETS_PER_OCTAVE.bit_length() + 1)
+    return -(-n // step) * step
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Problem:
     """The frame of one ``optimize`` call (host data; the jax arrays are static inputs).
@@ -123,7 +138,10 @@ class Problem:
         knots: ``(knots (K,), knot_xy (K, 2))``, all curves end to end on one arc-length
             axis in solver units (the sliding parametrisation).
         n_triangles: the start's triangle count: every solve's triangle array is padded to
-            it, so collapses never recompile.
+            it, so collapses never recompile; with ``SolveOptions.bucket``, to its
+            `shape_bucket`. ``n_vertices``: the length of every solve's vertex arrays, the
+            start's vertex count (a run never adds or drops vertices: collapses leave
+            them unused) or, with ``bucket``, its `shape_bucket`.
         corners, key_fixed: ``(n,)`` the bounding-box corners (fixed in stage 2), and the
             start's vertices on key points held in every stage: all of them without the
             snap, the crowded ones with it (`at_key_points`).
@@ -145,6 +163,7 @@ class Problem:
     vscale: Float[np.ndarray, " n"]
     knots: tuple[np.ndarray, np.ndarray]
     n_triangles: int
+    n_vertices: int
     corners: Bool[np.ndarray, " n"]
     key_fixed: Bool[np.ndarray, " n"]
     report: Callable[[str, dict], None]
@@ -165,7 +184,8 @@ class Problem:
         s = options.solve
         solver = SolverOptions(name=s.solver, rtol=s.rtol, atol=s.atol, max_steps=s.steps(snap),
                                history_length=s.history_length, window=s.window, ftol=s.ftol)
-        check_solver_size(solver, 2 * mesh.n_points)  # before any long work
+        n_vertices = shape_bucket(mesh.n_points) if s.bucket else mesh.n_points
+        check_solver_size(solver, 2 * n_vertices)  # before any long work
         return cls(
             options=options,
             solver=solver,
@@ -175,7 +195,8 @@ class Problem:
             scale=scale,
             vscale=frozen_array(size.sample(np.asarray(mesh.points)) / scale),
             knots=(frozen_array(knots[0]), frozen_array(knots[1])),
-            n_triangles=mesh.n_triangles,
+            n_triangles=shape_bucket(mesh.n_triangles) if s.bucket else mesh.n_triangles,
+            n_vertices=n_vertices,
             corners=frozen_array(_corner_mask(mesh.points)),
             key_fixed=frozen_array(at_key_points(mesh.points, curves) if not snap else at_key_points(mesh.points, curves, size)),
             report=stage_reporter(progress),

@@ -73,8 +73,9 @@ def collapse_boundary(problem: Problem, state: MeshState, name: str) -> MeshStat
 
 
 def _slide_arrays(problem: Problem, state: MeshState, slide: dict | None) -> tuple[dict, np.ndarray, MeshState]:
-    """Padded slide arrays (index n marks padding), the initial s, and the grown bucket."""
-    n = len(state.points)
+    """Padded slide arrays (index n marks padding, n the solve's vertex count), the
+    initial s, and the grown bucket."""
+    n = problem.n_vertices
     k = 0 if slide is None else len(slide["index"])
     bucket = bucket_size(k, state.slide_bucket)
     pad = bucket - k
@@ -89,6 +90,17 @@ def _slide_arrays(problem: Problem, state: MeshState, slide: dict | None) -> tup
     }
     s0 = np.r_[slide["s"] if k else zero[:0], zero]
     return arrays, s0, state.replace(slide_bucket=bucket)
+
+
+def _padded_frame(problem: Problem, state: MeshState, y, arrays):
+    """The solve's frame ``(y_start, fixed, slide, vscale)``, its vertex arrays padded to
+    ``problem.n_vertices`` with fixed copies of vertex 0 (in no triangle: they add nothing
+    and never move) (host driver)."""
+    pad = problem.n_vertices - len(y)
+    y = np.vstack([y, np.repeat(y[:1], pad, axis=0)])
+    fixed = np.r_[state.fixed, np.ones(pad, bool)]
+    vscale = np.r_[problem.vscale, np.ones(pad)]
+    return jnp.asarray(y), jnp.asarray(fixed), {k: jnp.asarray(v) for k, v in arrays.items()}, jnp.asarray(vscale)
 
 
 def _energy_args(problem: Problem, state: MeshState, frame, weights, polys, q_guard: float, mask):
@@ -114,10 +126,10 @@ def _energy_args(problem: Problem, state: MeshState, frame, weights, polys, q_gu
 def _block_frame(problem: Problem, state: MeshState, frame, y0, args):
     """The frame with per-vertex 2x2 maps (``_preconditioner``) in place of the size
     scaling, and the start's variables in them (host driver)."""
-    colours = precon.vertex_colours(state.triangles, len(state.points))
+    colours = precon.vertex_colours(state.triangles, problem.n_vertices)
     blocks = precon.hessian_blocks(energy_parts(problem.modes))(
         jnp.asarray(y0[0]), jnp.asarray(y0[1]), args, jnp.asarray(colours), int(colours.max()) + 1)
-    m = precon.block_scaling(np.asarray(blocks), problem.vscale, ~state.fixed)  # (n, 2, 2)
+    m = precon.block_scaling(np.asarray(blocks), np.asarray(frame[3]), ~np.asarray(frame[1]))  # (n, 2, 2)
     xy0 = np.linalg.solve(m, np.asarray(frame[0])[:, :, None])[:, :, 0]  # (n, 2)
     return (*frame[:3], jnp.asarray(m)), (xy0, y0[1])
 
@@ -155,8 +167,8 @@ def inner_solve(
     Returns the new state and the solve's record."""
     y = problem.to_solver(state.points)
     arrays, s0, state = _slide_arrays(problem, state, slide)
-    frame = (jnp.asarray(y), jnp.asarray(state.fixed), {k: jnp.asarray(v) for k, v in arrays.items()}, jnp.asarray(problem.vscale))
-    y0 = (y / problem.vscale[:, None], s0)
+    frame = _padded_frame(problem, state, y, arrays)
+    y0 = (np.asarray(frame[0]) / np.asarray(frame[3])[:, None], s0)
     # y is where the solve starts (sliding vertices' s0 maps back onto their positions).
     q_start = float(radius_ratios_host(y, state.triangles).min())
     q_guard = _guard(problem, q_start, hold_guard)
@@ -172,7 +184,7 @@ def inner_solve(
     s = problem.options.solve
     out = solve(energy_parts(problem.modes), y0, args, problem.solver, progress=progress, every=s.progress_every, restarts=s.restarts,
                 budget=limits[0], ftol=limits[1])
-    y_end, result = np.asarray(_jit_positions(out.y, frame)), RESULTS(out.result)
+    y_end, result = np.asarray(_jit_positions(out.y, frame))[: len(y)], RESULTS(out.result)
     if not bool(np.all(signed_areas_host(y_end, state.triangles) > 0)):
         # The guard should make this impossible; never hand back a tangled mesh.
         y_end, result = y, RESULTS.invalid_mesh_rejected

@@ -72,7 +72,9 @@ def test_run_writes_mesh_picture_and_report(small_files, capsys):
 
 def test_options_from_args_maps_each_flag():
     parse = cli.build_parser().parse_args
-    assert cli.options_from_args(parse(["run"])) == Options()  # defaults are the options' own
+    # defaults are the options' own, but for the solves' shape buckets (the command line
+    # keeps its compiled solves between runs)
+    assert cli.options_from_args(parse(["run"])) == Options().replace(bucket=True)
     opts = cli.options_from_args(parse(["run", "--weights", "1", "2", "3", "--solver", "bfgs", "--gradient", "thesis",
                                         "--no-snap", "--seed", "4", "--max-steps", "7", "--max-rounds", "2",
                                         "--allow-large"]))

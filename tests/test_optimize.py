@@ -446,3 +446,45 @@ def test_the_preconditioned_stage2_round_goes_further_from_a_stage1_run_to_1e4(s
     assert first[True].values[-1, 0] < first[False].values[-1, 0]
     res = runs[True]
     assert res.status == "ok" and (radius_ratios_host(res.points, res.triangles) > 0).all()
+
+
+def test_shape_bucket_pads_by_at_most_an_eighth_with_eight_sizes_an_octave():
+    from meshopt_jax._problem import shape_bucket
+
+    ns = np.r_[np.arange(1, 5000), [123_457, 1_376_787, 2**20, 2**20 + 1]]
+    b = np.array([shape_bucket(int(n)) for n in ns])
+    assert (b >= ns).all() and (b[ns < 16] == ns[ns < 16]).all()
+    assert (b[ns >= 16] <= ns[ns >= 16] * 1.125).all()
+    assert all(shape_bucket(int(v)) == v for v in b)  # a bucket is its own bucket
+    assert len(np.unique(b[(ns > 1024) & (ns <= 2048)])) == 8  # 1152, 1280, ..., 2048
+
+
+def test_bucketed_solves_serve_a_nearby_size_and_change_nothing_but_rounding():
+    """With ``bucket`` the solve's arrays are padded (fixed unused vertices, masked
+    triangles): the energy is the unpadded one, and a start of another size in the same
+    bucket reuses the compiled solve (no trace)."""
+    from meshopt_jax._problem import shape_bucket
+
+    model, curves, scaleref = small_problem()
+    opts = Options().replace(max_steps=40, polish_rounds=1)
+
+    def start_buckets(s):
+        size = sizing.size_field(model, scaleref=s)
+        start = initial_mesh(model, curves, size=size)
+        return shape_bucket(start.n_points), shape_bucket(start.n_triangles), start.n_points
+
+    first = start_buckets(scaleref)
+    # the nearest other scaleref whose start falls in the same buckets (another size)
+    other = next(s for s in scaleref * (1 + 0.004 * np.arange(1, 30)) if (b := start_buckets(s))[:2] == first[:2] and b[2] != first[2])
+    plain = mesh_model(model, curves, scaleref=scaleref, options=opts)
+    padded = mesh_model(model, curves, scaleref=scaleref, options=opts.replace(bucket=True))
+    # the same energies at the start of stage 1 (the padding adds nothing) ...
+    np.testing.assert_allclose(padded.records[0].values[0], plain.records[0].values[0], rtol=1e-12)
+    assert padded.status == plain.status == "ok"
+    assert abs(padded.mesh.n_triangles - plain.mesh.n_triangles) <= 0.01 * plain.mesh.n_triangles
+    # ... and the other size reuses every compiled solve
+    nearby = mesh_model(model, curves, scaleref=float(other), options=opts.replace(bucket=True))
+    assert nearby.status == "ok" and all(r.compilations == 0 for r in nearby.records)
+    # without buckets the other size compiles its own
+    alone = mesh_model(model, curves, scaleref=float(other), options=opts)
+    assert alone.records[0].compilations >= 1
