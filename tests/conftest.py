@@ -2,11 +2,16 @@
 
 The library never flips these flags on import; it checks for float64 where it matters.
 """
+import os
 import sys
 from pathlib import Path
 
 import jax
 
+# The command line, called in this process (cli.main), would otherwise switch JAX's
+# persistent cache on for every later test, kept in the user's ~/.cache: a later test
+# then finds solves compiled by an earlier run. Tests that want a cache set their own.
+os.environ["MESHOPT_JAX_CACHE"] = ""
 jax.config.update("jax_enable_x64", True)
 sys.path.insert(0, str(Path(__file__).parent))  # tests import shared helpers from each other
 jax.config.update("jax_numpy_dtype_promotion", "strict")

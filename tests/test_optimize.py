@@ -463,8 +463,10 @@ def test_bucketed_solves_serve_a_nearby_size_and_change_nothing_but_rounding():
     """With ``bucket`` the solve's arrays are padded (fixed unused vertices, masked
     triangles): the energy is the unpadded one, and a start of another size in the same
     bucket reuses the compiled solve (no trace)."""
+    from meshopt_jax import clear_caches
     from meshopt_jax._problem import shape_bucket
 
+    clear_caches()  # no solve compiled by an earlier test
     model, curves, scaleref = small_problem()
     opts = Options().replace(max_steps=40, polish_rounds=1)
 
@@ -475,9 +477,12 @@ def test_bucketed_solves_serve_a_nearby_size_and_change_nothing_but_rounding():
 
     first = start_buckets(scaleref)
     # the nearest other scaleref whose start falls in the same buckets (another size)
-    other = next(s for s in scaleref * (1 + 0.004 * np.arange(1, 30)) if (b := start_buckets(s))[:2] == first[:2] and b[2] != first[2])
+    # (and not a bucket's own length, so that its unpadded solve has other shapes)
+    other = next(s for s in scaleref * (1 + 0.004 * np.arange(1, 30))
+                 if (b := start_buckets(s))[:2] == first[:2] and b[2] not in (first[2], b[0]))
     plain = mesh_model(model, curves, scaleref=scaleref, options=opts)
     padded = mesh_model(model, curves, scaleref=scaleref, options=opts.replace(bucket=True))
+    assert padded.records[0].compilations >= 1
     # the same energies at the start of stage 1 (the padding adds nothing) ...
     np.testing.assert_allclose(padded.records[0].values[0], plain.records[0].values[0], rtol=1e-12)
     assert padded.status == plain.status == "ok"
