@@ -219,7 +219,7 @@ def run(sizes, repeats: int = 3) -> tuple[str, list[dict]]:
         warm = _warm_run(s, n) if target < WARM_BELOW else None
         theirs = _median_run("gmsh", s, n) if version else {"skipped": True}
         if warm is not None and "wall" in warm and "wall" in ours:
-            ours = {**ours, "warm_wall": warm["wall"], "warm_walls": warm["walls"], "warm_solves_s": warm["solves_s"]}
+            ours = {**ours, "warm_wall": warm["wall"], "warm_walls": warm["walls"]}
         records.append({"target": target, "scaleref": s, "meshopt": ours, "gmsh": theirs})
         for r, other in ((ours, theirs), (theirs, None)):
             if "skipped" in r:

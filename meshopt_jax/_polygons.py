@@ -108,10 +108,13 @@ jax.tree_util.register_dataclass(
 )
 
 
-def bucket_size(n: int, minimum: int) -> int:
-    """The padded length for ``n`` entries: the next power of two, at least ``minimum``
+def bucket_size(n: int, minimum: int, per_octave: int = 1) -> int:
+    """The padded length for ``n`` entries: the next of ``per_octave`` equal steps in the
+    octave ``(2^(k-1), 2^k]`` holding n (1: the next power of two), at least ``minimum``
     (a jitted function compiles once per bucket, not once per length)."""
-    return max(int(minimum), 1 << max(int(n) - 1, 0).bit_length())
+    k = max(int(n) - 1, 0).bit_length()  # 2^(k-1) < n <= 2^k
+    step = max(1, (1 << k) // (2 * per_octave))
+    return max(int(minimum), -(-int(n) // step) * step)
 
 
 def node_positions_host(

@@ -108,13 +108,9 @@ BUCKETS_PER_OCTAVE = 8
 
 
 def shape_bucket(n: int) -> int:
-    """The padded length for ``n`` entries: the next multiple of 2^(k - 3) at or above n,
-    where 2^k <= n < 2^(k + 1) (eight sizes per octave; n itself below 16). Host."""
-    n = int(n)
-    if n < 2 * BUCKETS_PER_OCTAVE:
-        return n
-    step = 1 << (n.bit_length() - 1 - BUCKETS_PER_OCTAVE.bit_length() + 1)
-    return -(-n // step) * step
+    """The padded length of a solve's vertex or triangle arrays for ``n`` entries: eight
+    sizes per octave (`bucket_size`; n itself up to 16). Host."""
+    return bucket_size(n, 1, BUCKETS_PER_OCTAVE)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -138,9 +138,12 @@ def nearest_edge_distance(
     return best, which
 
 
-def _edge_distance(mesh: Mesh, points: Float[np.ndarray, "k 2"]) -> tuple[Float[np.ndarray, " k"], Bool[np.ndarray, " k"]]:
+def _edge_distance(
+    mesh: Mesh, points: Float[np.ndarray, "k 2"], located: Int[np.ndarray, " k"] | None = None
+) -> tuple[Float[np.ndarray, " k"], Bool[np.ndarray, " k"]]:
     """Distance from each point to the nearest mesh edge, and whether the point lies on
-    the mesh (boundary included). Host, exact.
+    the mesh (boundary included); ``located``: each point's triangle (-1 off the mesh) if
+    already found. Host, exact.
 
     In a mesh whose triangles do not overlap (a `Mesh` is counter-clockwise; a folded one
     is not looked for) the nearest edge to a point of triangle T is one of T's three: a
@@ -154,7 +157,7 @@ def _edge_distance(mesh: Mesh, points: Float[np.ndarray, "k 2"]) -> tuple[Float[
     from ._locate import locate_points
 
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    t = locate_points(mesh, pts)[0]
+    t = locate_points(mesh, pts)[0] if located is None else located
     on = t >= 0
     dist = np.empty(len(pts))
     v = mesh.triangles[t[on]]  # (k_on, 3)
@@ -196,10 +199,12 @@ def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | 
     say) are kept, so a boundary the mesh misses shows up as distance. With no sample on
     the mesh the values are NaN.
     """
+    from ._locate import locate_points
+
     if spacing is None:
         spacing = _default_spacing(curve, size)
     dense = _subdivide(curve, spacing)
-    dist, on = _edge_distance(mesh, dense)
+    located = locate_points(mesh, dense)[0]
     if curve.closed:
         loop = np.vstack([dense, dense[:1]])
         seg = np.linalg.norm(np.diff(loop, axis=0), axis=1)
@@ -208,7 +213,7 @@ def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | 
     else:
         seg = np.linalg.norm(np.diff(dense, axis=0), axis=1)
         weight = 0.5 * (np.r_[0.0, seg] + np.r_[seg, 0.0])
-        inside = on
+        inside = located >= 0
         keep = np.zeros(len(dense), dtype=bool)
         if inside.any():
             first, last = np.flatnonzero(inside)[[0, -1]]
@@ -223,7 +228,7 @@ def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | 
     if len(pts) == 0:
         nan = float("nan")
         return {"max": nan, "mean": nan, f"frac_within_{FIT_TOLERANCE}": nan, "length": 0.0, "samples": 0}
-    dist = dist[keep]
+    dist, _ = _edge_distance(mesh, pts, located[keep])  # the dropped ends never reach the KD-tree
     rel = dist / size.sample(pts)
     total = float(np.sum(w))
     return {

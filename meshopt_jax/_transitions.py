@@ -95,12 +95,13 @@ def _slide_arrays(problem: Problem, state: MeshState, slide: dict | None) -> tup
 def _padded_frame(problem: Problem, state: MeshState, y, arrays):
     """The solve's frame ``(y_start, fixed, slide, vscale)``, its vertex arrays padded to
     ``problem.n_vertices`` with fixed copies of vertex 0 (in no triangle: they add nothing
-    and never move) (host driver)."""
+    and never move), and the start's scaled variables ``y_start / vscale`` (host driver)."""
     pad = problem.n_vertices - len(y)
     y = np.vstack([y, np.repeat(y[:1], pad, axis=0)])
     fixed = np.r_[state.fixed, np.ones(pad, bool)]
     vscale = np.r_[problem.vscale, np.ones(pad)]
-    return jnp.asarray(y), jnp.asarray(fixed), {k: jnp.asarray(v) for k, v in arrays.items()}, jnp.asarray(vscale)
+    frame = (jnp.asarray(y), jnp.asarray(fixed), {k: jnp.asarray(v) for k, v in arrays.items()}, jnp.asarray(vscale))
+    return frame, y / vscale[:, None]
 
 
 def _energy_args(problem: Problem, state: MeshState, frame, weights, polys, q_guard: float, mask):
@@ -167,8 +168,8 @@ def inner_solve(
     Returns the new state and the solve's record."""
     y = problem.to_solver(state.points)
     arrays, s0, state = _slide_arrays(problem, state, slide)
-    frame = _padded_frame(problem, state, y, arrays)
-    y0 = (np.asarray(frame[0]) / np.asarray(frame[3])[:, None], s0)
+    frame, xy0 = _padded_frame(problem, state, y, arrays)
+    y0 = (xy0, s0)
     # y is where the solve starts (sliding vertices' s0 maps back onto their positions).
     q_start = float(radius_ratios_host(y, state.triangles).min())
     q_guard = _guard(problem, q_start, hold_guard)
