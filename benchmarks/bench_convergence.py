@@ -25,11 +25,13 @@ means over the runs; quality is deterministic):
 | "domain", round_ftol=0.01, max_rounds=2 | 53 / 72 | 8579 | 0.98-1.37 | 0.747 | 0.9798 | 0.0717 | 0.627 | 0.038 |
 | "domain", corners sliding, round_ftol=0.01 | 62 / 85 | 9661 | 1.24-64 | 0.746 | 0.9798 | 0.0714 | 0.649 | 0.038 |
 | banded start, stage 2 skipped (skip_seeded), polish_ftol=1e-3 | 46 / 46 | 3705 | - | 0.761 | 0.9833 | 0.0652 | 0.656 | 0.039 |
-| today's defaults: the same, stage 1 at ftol=1e-3 | 46 / 46 | 3342 | - | 0.761 | 0.9833 | 0.0650 | 0.655 | 0.039 |
+| the same, stage 1 at ftol=1e-3 | 46 / 46 | 3342 | - | 0.761 | 0.9833 | 0.0650 | 0.655 | 0.039 |
+| today's defaults: the same, the energy test over evaluations | 46 / 46 | 2681 | - | 0.759 | 0.9833 | 0.0648 | 0.656 | 0.039 |
 
-The last two rows are later sessions' (all rows above them on the dithered start): every
-solve now stops on its test, at 0.31 of the first row's steps (183-209 a run on model2,
-255-400 on zigzag_smooth, 250-377 on model1; stage 1 at 1e-4: 221-243, 268-397, 337-408).
+The last three rows are later sessions' (all rows above them on the dithered start): every
+solve now stops on its test, at 0.25 of the first row's steps (172-205 a run on model2,
+100-253 on zigzag_smooth, 226-348 on model1; with the test counted in accepted steps:
+183-209, 255-400, 250-377; stage 1 at 1e-4 too: 221-243, 268-397, 337-408).
 
 slide="curves" took model2's q mean to 0.964 on seeds 1 and 3. On bench_curves (one run each)
 "domain" took zigzag's q min 0.74 -> 0.70 (q mean 0.9675 -> 0.9658) and zigzag_smooth's

@@ -110,9 +110,11 @@ class SolveOptions:
             stopped so at step 134 of 400, 0.19 scl off a corner).
         history_length: L-BFGS's number of stored (s, y) pairs.
         window, ftol: the convergence test: a solve has converged when its last ``window``
-            accepted steps lowered the energy by at most ``ftol`` of its value (0 turns the
-            test off: the solve then runs to optimistix's tolerances or its budget; the
-            polish solves use ``PolishOptions.polish_ftol`` unless it is None). A window of
+            function evaluations (accepted steps or not: a backtracking search that keeps
+            shrinking its step counts) lowered the energy, but by at most ``ftol`` of its
+            value; ``2 window`` with no step accepted stop it as optimistix's small-change
+            test does (0 turns the test off: the solve then runs to optimistix's
+            tolerances or its budget; the polish solves use ``PolishOptions.polish_ftol`` unless it is None). A window of
             20 and 1e-4, when it was every solve's test (measured on the built-in models against ftol=0: the same q min, q mean
             within 0.0004, f1 within 0.0014, smallest di/scl within 0.002 or better, fit
             within 0.001 scl; 838, 905, 1088 steps a run on model2, model1, zigzag_smooth
@@ -124,7 +126,14 @@ class SolveOptions:
             0.0396), zigzag 634 -> 411 (q min 0.560 -> 0.579), model1 380 -> 334, model2
             221 -> 200, zigzag_smooth 301 -> 278, the same q mean and f1 within 0.0003;
             faulted 296 -> 298, q min 0.728 -> 0.662 on seed 0 but the same within 0.006
-            on seeds 1-3.
+            on seeds 1-3. Counted in evaluations, not accepted steps (zigzag's polish
+            solves took 239 and 132 evaluations for 14 and 6 accepted steps), with
+            ``2 window`` rejections in a row as a small-change stop (`_solvers`): zigzag
+            411 -> 273 steps a run, zigzag_smooth 278 -> 100, model1 334 -> 234, faulted
+            298 -> 221, model2 200 -> 188, closing_layer 387 -> 168, model2 at 1e4
+            triangles 363 -> 274 (bench_curves, bench_end_to_end); q min, q mean, f1 and
+            smallest di/scl within 0.004 (model1's q min 0.789 -> 0.785; closing_layer's 0.687 ->
+            0.742), the fit within 0.0001 scl.
         progress_every: steps between two progress reports of a solve.
         bucket: pad every solve's vertex and triangle arrays to the next of eight sizes
             per octave (`_problem.shape_bucket`: at most 12.5 % more), with fixed unused
@@ -182,7 +191,7 @@ class Stage2Options:
         slide: "domain": the vertices stage 1 held on the domain curve (seeded there) slide
             along it, its corners held: round 1 starts near round 0's end f3, not 1e4 times
             it; "curves": every curve's; "off": freed (cheaper in di/scl: bench_convergence).
-        round_ftol: the energy test of its solves (``SolveOptions.window`` accepted steps
+        round_ftol: the energy test of its solves (``SolveOptions.window`` evaluations
             lowered the energy by at most this fraction of it); None: ``SolveOptions.ftol``.
             1e-4: 1e-3 moved the fit to 0.047 scl (``SolveOptions.ftol``). 0.01 lets 84 %
             of them converge with "domain", at a cost (bench_convergence).
@@ -252,7 +261,7 @@ class PolishOptions:
             chord of two edges is about 0.07 scl, which the polish solve then shortens;
             0.03 took the built-in models' fit to 0.054 scl).
         polish_ftol: the energy test of the polish solves (``SolveOptions.window``
-            accepted steps lowered the energy by at most this fraction of it); None:
+            evaluations lowered the energy by at most this fraction of it); None:
             ``SolveOptions.ftol``. 1e-3 against 1e-4, without stage 2: model2 at 1e5 622 -> 417
             steps a run (q mean 0.9953 -> 0.9952, f1 0.0394 -> 0.0393), model2 574 -> 221,
             model1 488 -> 380, faulted 450 -> 296, the same quality.

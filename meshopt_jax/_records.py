@@ -47,10 +47,10 @@ class SolveRecord:
             0 where its weight is: stage 1 does not evaluate it); read-only.
         steps: optimiser steps over all runs (one function evaluation each); runs: 1 + the
             restarts of a solve that stopped early; result: how it ended.
-        stopped_by: "energy" (converged: the energy fell by at most ``SolveOptions.ftol``
-            of itself over ``SolveOptions.window`` accepted steps), "tolerances"
-            (optimistix's Cauchy test on y and f), "budget" (the step budget ran out) or
-            "error".
+        stopped_by: "energy" (converged: the energy fell, but by at most
+            ``SolveOptions.ftol`` of itself, over the last ``SolveOptions.window``
+            evaluations), "tolerances" (optimistix's Cauchy test on y and f, or twice that
+            window with no step accepted), "budget" (the step budget ran out) or "error".
         wall_s: wall time of the solve (with any compilation).
         compilations: traces of a solve loop in this pipeline call so far (a loop found in
             memory or on disk, `_solve_store`, counts none).
@@ -60,6 +60,8 @@ class SolveRecord:
             the energy is +inf, and the worst q of the counted triangles at the end.
         reverted: the round's mesh was thrown away (its energy was not lower than the
             round before's), and the pipeline kept the earlier one.
+        trace: ``(steps,)`` the last accepted total after each evaluation, over the runs
+            (what the energy test reads); read-only.
         points, triangles: the mesh after the solve, in metres (``keep_meshes=True`` only).
     """
 
@@ -79,6 +81,7 @@ class SolveRecord:
     q_min: float
     stopped_by: str = "budget"
     reverted: bool = False
+    trace: Float[np.ndarray, " e"] | None = None
     points: Float[np.ndarray, "n 2"] | None = None
     triangles: Int[np.ndarray, "m 3"] | None = None
 
@@ -86,6 +89,10 @@ class SolveRecord:
         values = np.array(self.values, dtype=np.float64).reshape(-1, 4)
         values.setflags(write=False)
         object.__setattr__(self, "values", values)
+        if self.trace is not None:
+            trace = np.array(self.trace, dtype=np.float64).reshape(-1)
+            trace.setflags(write=False)
+            object.__setattr__(self, "trace", trace)
         object.__setattr__(self, "result", RESULTS(self.result))
 
     @property

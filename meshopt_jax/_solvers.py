@@ -32,8 +32,9 @@ class SolverOptions:
 
     ``rtol``/``atol`` are optimistix's Cauchy tolerances on the change of y (scaled
     coordinates, so ``atol=1e-4`` is 1e-4 of a median element) and of f. ``window``,
-    ``ftol``: a run has converged when its last ``window`` accepted steps lowered the
-    energy by at most ``ftol`` of its value (0: the test is off).
+    ``ftol``: a run has converged when its last ``window`` function evaluations (accepted
+    steps or not) lowered the energy, but by at most ``ftol`` of its value (0: the test
+    is off); twice as many with no step accepted stop it as optimistix's test does.
     """
 
     name: str = "lbfgs"
@@ -72,9 +73,11 @@ class SolveOutcome:
     """What one inner solve did.
 
     ``values``: ``(k, 4)`` (total, f1, f2, f3) at each accepted step (the first row is the
-    start); ``evaluations``: function evaluations (one per optimiser step, accepted or
-    not); ``stopped_by``: "energy" (the windowed decrease test of ``SolverOptions``),
-    "tolerances" (optimistix's Cauchy test), "budget" or "error"; ``traces``: traces of the
+    start); ``trace``: ``(evaluations,)`` the last accepted total after each evaluation
+    (what the energy test reads); ``evaluations``: function evaluations (one per optimiser
+    step, accepted or not); ``stopped_by``: "energy" (the windowed decrease test of ``SolverOptions``),
+    "tolerances" (optimistix's Cauchy test, or ``2 window`` evaluations with no step
+    accepted), "budget" or "error"; ``traces``: traces of the
     solve's loop during this call (1 where it was compiled here, 0 where one in memory or,
     exported, on disk was reused: `_solve_store`)."""
 
@@ -83,6 +86,7 @@ class SolveOutcome:
     result: str
     wall_s: float
     values: np.ndarray
+    trace: np.ndarray
     runs: int = 1  # optimistix runs: 1 + the restarts (see solve)
     traces: int = 0
     stopped_by: str = "budget"
@@ -105,18 +109,31 @@ def _loop_body(solver, fn, args, window: int, ftol):
     stop tests (traced)."""
 
     def body(carry):
-        y, state, values, n_acc, k, stop, result = carry
+        y, state, values, trace, n_acc, k, stop, result = carry
         y, new, _ = solver.step(fn, y, args, {}, state, frozenset())
         accepted = new.num_accepted_steps > state.num_accepted_steps
         values = jnp.where(accepted, values.at[n_acc].set(new.aux), values)
         n_acc = n_acc + accepted.astype(n_acc.dtype)
+        f_now = values[n_acc - 1, 0]
+        trace = trace.at[k].set(f_now)
         terminate, result = solver.terminate(fn, y, args, {}, new, frozenset())
-        # The energy test: the last ``window`` accepted steps lowered it by at most ftol of itself.
-        f_now, f_then = values[n_acc - 1, 0], values[jnp.maximum(n_acc - 1 - window, 0), 0]
-        flat = accepted & (n_acc > window) & (f_then - f_now <= ftol * jnp.abs(f_now))
+        # The energy test: the last ``window`` evaluations, rejected steps included, lowered
+        # it, but by at most ftol of itself (counted in accepted steps, a search that keeps
+        # shrinking its step ran on: zigzag's first polish solve took 239 evaluations for 14
+        # accepted steps). A window with no step accepted is no evidence yet: the search may still be
+        # shrinking a step that then goes on (zigzag_smooth's second stage-2 round without
+        # snapping, 26 rejections in a row; stopped at 20 it ended at 871 against 0.90, so
+        # too after restarts). Twice the window (the step shrunk 2^40-fold, 1e-12) is the
+        # small change optimistix's test stops on, and ends the same way (restarted with a
+        # fresh history): zigzag's polish solves rejected 39-53 in a row (273 steps a run
+        # instead of 411, its quality table unchanged; stopped as converged, 227).
+        f_then = trace[jnp.maximum(k - window, 0)]
+        flat = (ftol > 0) & (k >= window) & (f_now < f_then) & (f_then - f_now <= ftol * jnp.abs(f_now))
+        stuck = (ftol > 0) & (k >= 2 * window) & (f_now == trace[jnp.maximum(k - 2 * window, 0)])
         failed = result != optx.RESULTS.successful
-        stop = jnp.where(failed, _ERROR, jnp.where(terminate, _TOLERANCES, jnp.where(flat, _ENERGY, _RUNNING)))
-        return y, new, values, n_acc, k + 1, stop.astype(k.dtype), result
+        stop = jnp.where(failed, _ERROR,
+                         jnp.where(terminate | stuck, _TOLERANCES, jnp.where(flat, _ENERGY, _RUNNING)))
+        return y, new, values, trace, n_acc, k + 1, stop.astype(k.dtype), result
 
     return body
 
@@ -133,9 +150,9 @@ def _loop_functions(parts: EnergyParts, options: SolverOptions, treedef):
 
     ``start(*leaves)``: the loop's carry at y0, where ``leaves`` is the flattened
     ``(y0, args)``; ``advance(carry, leaves, until, ftol)``: up to ``until`` steps in all.
-    The carry is the array leaves of (y, solver state, values, accepted, steps, stop,
-    result), so its last five are the energies buffer, the accepted count, the step count,
-    the stop code and the result. No host callback: the whole loop can be exported."""
+    The carry is the array leaves of (y, solver state, values, trace, accepted, steps,
+    stop, result), so its last six are the energies buffer, the trace, the accepted count,
+    the step count, the stop code and the result. No host callback: the whole loop can be exported."""
     solver = make_solver(options)
     cap = options.max_steps
 
@@ -147,8 +164,9 @@ def _loop_functions(parts: EnergyParts, options: SolverOptions, treedef):
         f_struct, aux_struct = jax.eval_shape(lambda: fn(y0, args))
         state = solver.init(fn, y0, args, {}, f_struct, aux_struct, frozenset())
         values = jnp.full((cap + 1, 4), jnp.nan, dtype=f_struct.dtype)
+        trace = jnp.full((cap,), jnp.nan, dtype=f_struct.dtype)
         zero = jnp.zeros((), jnp.int32)
-        return y0, state, values, zero, zero, zero, optx.RESULTS.successful
+        return y0, state, values, trace, zero, zero, zero, optx.RESULTS.successful
 
     def start(*leaves):
         y0, args = jax.tree_util.tree_unflatten(treedef, leaves)
@@ -166,7 +184,7 @@ def _loop_functions(parts: EnergyParts, options: SolverOptions, treedef):
         def step(d):
             return eqx.partition(body(eqx.combine(d, static)), eqx.is_array)[0]
 
-        dynamic = jax.lax.while_loop(lambda d: (d[4] < until) & (d[5] == _RUNNING), step, dynamic)
+        dynamic = jax.lax.while_loop(lambda d: (d[5] < until) & (d[6] == _RUNNING), step, dynamic)
         return jax.tree_util.tree_leaves(dynamic)
 
     return start, advance
@@ -188,7 +206,7 @@ def _run(loop, leaves, cap: int, progress, every: int, done: int, ftol):
         carry = loop.advance(carry, leaves, jnp.asarray(min(k + chunk, cap), jnp.int32), ftol)
         k, stop = int(carry[-3]), int(carry[-2])
         if progress is not None:
-            progress(done + k, float(carry[-5][max(int(carry[-4]) - 1, 0), 0]))
+            progress(done + k, float(carry[-6][max(int(carry[-4]) - 1, 0), 0]))
         if stop != _RUNNING or k >= cap:
             return carry, k, stop
 
@@ -233,18 +251,20 @@ def solve(
     leaves, treedef = jax.tree_util.tree_flatten((y, jax.tree_util.tree_map(jnp.asarray, energy_args)))
     y_treedef, n_y = jax.tree_util.tree_structure(y), len(jax.tree_util.tree_leaves(y))
     loop, traces = solve_store.loop_for(parts, options, leaves, treedef, lambda: _loop_functions(parts, options, treedef))
-    steps, values = 0, []
+    steps, values, trace = 0, [], []
     for runs in range(1, restarts + 2):
         carry, n, stop = _run(loop, leaves, cap, progress, max(1, int(every)), steps, f)
         steps += n
         leaves = [*carry[:n_y], *leaves[n_y:]]  # a restart goes on from here
-        values.append(np.asarray(carry[-5])[: int(carry[-4])])
+        values.append(np.asarray(carry[-6])[: int(carry[-4])])
+        trace.append(np.asarray(carry[-5])[:n])
         result = "nonlinear_max_steps_reached" if stop == _RUNNING else _result_name(carry[-1])
         if stop != _TOLERANCES or steps >= cap or (runs > 1 and n <= 2):
             break
     y = jax.tree_util.tree_unflatten(y_treedef, [np.asarray(a) for a in jax.block_until_ready(carry[:n_y])])
     wall = time.perf_counter() - t0
-    return SolveOutcome(y=y, steps=steps, result=result, wall_s=wall, values=np.concatenate(values), runs=runs,
+    return SolveOutcome(y=y, steps=steps, result=result, wall_s=wall, values=np.concatenate(values),
+                        trace=np.concatenate(trace), runs=runs,
                         traces=traces, stopped_by=_STOPPED_BY[stop])
 
 

@@ -45,7 +45,7 @@ def stage2(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
     until the crossings repeat, f3 falls by less than
     ``1 - f3_decrease`` in a round, a solve fails, or ``max_rounds``.
 
-    Each solve stops when its last ``SolveOptions.window`` accepted steps lowered the energy
+    Each solve stops when its last ``SolveOptions.window`` evaluations lowered the energy
     by at most ``Stage2Options.round_ftol`` of it (stopped_by "energy"), on optimistix's
     Cauchy test on y and f ("tolerances"), or at ``round_max_steps`` ("budget")."""
     if not problem.with_fit:

@@ -201,7 +201,7 @@ def _record(problem, state, out, stage, rnd, result, weights, qs) -> SolveRecord
     keep = problem.options.keep_meshes
     return SolveRecord(
         stage=stage, round=rnd,
-        values=out.values, steps=out.steps, runs=out.runs, result=result, wall_s=out.wall_s,
+        values=out.values, trace=out.trace, steps=out.steps, runs=out.runs, result=result, wall_s=out.wall_s,
         stopped_by=out.stopped_by if result == RESULTS(out.result) else "error",
         compilations=out.traces, flips=state.flips, collapses=state.collapses,
         weights=tuple(float(w) for w in weights), q_start=qs[0], q_guard=qs[1], q_min=qs[2],

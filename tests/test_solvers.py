@@ -1,5 +1,7 @@
 """The inner solve: progress, the stopping tests, the loops kept by `_solve_store`, and the floor penalty."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -37,18 +39,61 @@ def test_progress_is_reported_every_few_evaluations():
 
 
 def test_the_energy_test_stops_a_solve_whose_energy_no_longer_falls():
-    """With the windowed test on, the solve stops where its last `window` accepted steps
-    lowered the energy by at most ftol of itself (checked on the recorded values), before
-    the budget; with it off the same solve runs on."""
+    """With the windowed test on, the solve stops where its last `window` evaluations
+    lowered the energy by at most ftol of itself, before the budget; with it off the same
+    solve runs on. Checked on the trace, which is itself checked against the accepted
+    steps' values: the running last accepted energy, one entry per evaluation."""
     on = SolverOptions(atol=0.0, rtol=0.0, max_steps=300, window=5, ftol=1e-3)
-    out = solve(parts, np.zeros(20), SCALES, on)
+    out = solve(_offset_parts, np.zeros(20), SCALES, on)
     assert out.stopped_by == "energy" and out.result == "successful" and out.steps < 300
-    f = out.values[:, 0]
-    assert f[-6] - f[-1] <= 1e-3 * abs(f[-1])
+    t, f = out.trace, out.values[:, 0]
+    assert len(t) == out.evaluations and np.all(np.diff(t) <= 0)
+    assert set(t.tolist()) <= set(f.tolist()) and t[-1] == f[-1] and set(f[1:].tolist()) <= set(t.tolist())
+    assert 0 < t[-6] - t[-1] <= 1e-3 * abs(t[-1])
     # nowhere earlier did the test hold
-    assert all(f[k - 5] - f[k] > 1e-3 * abs(f[k]) for k in range(5, len(f) - 1))
-    off = solve(parts, np.zeros(20), SCALES, SolverOptions(atol=0.0, rtol=0.0, max_steps=300))
+    assert not any(0 < t[k - 5] - t[k] <= 1e-3 * abs(t[k]) for k in range(5, len(t) - 1))
+    off = solve(_offset_parts, np.zeros(20), SCALES, SolverOptions(atol=0.0, rtol=0.0, max_steps=300))
     assert off.steps > out.steps
+
+
+def test_the_energy_test_counts_rejected_steps():
+    """Against a wall (+inf past 0.9) the backtracking search keeps rejecting steps: the
+    solve stops on the energy test with fewer accepted steps than the window (so a test
+    counted in accepted steps could not have stopped it yet); without the test it runs on
+    to its budget."""
+
+    def walled(y, args):
+        e = jnp.where(jnp.max(y) > 0.9, jnp.inf, 0.5 * jnp.sum(args * (y - 1.0) ** 2))
+        zero = jnp.zeros(())
+        return e, e, zero, zero
+
+    opts = SolverOptions(atol=0.0, rtol=0.0, max_steps=300, window=20, ftol=1e-3)
+    out = solve(walled, np.zeros(20), SCALES, opts)
+    assert out.stopped_by == "energy" and out.steps < 300 and len(out.values) <= 20
+    t = out.trace
+    assert t[-21] - t[-1] <= 1e-3 * abs(t[-1]) and np.isfinite(t).all()
+    off = solve(walled, np.zeros(20), SCALES, dataclasses.replace(opts, ftol=0.0))
+    assert off.stopped_by == "budget" and off.steps == 300
+
+
+def test_twice_the_window_with_no_step_accepted_stops_as_optimistix_s_test():
+    """Where the search rejects ``2 window`` steps in a row the solve ends as on
+    optimistix's small-change test ("tolerances"), so a restart with a fresh history
+    follows; a run of rejections shorter than that goes on."""
+
+    def walled(y, args):
+        e = jnp.where(jnp.max(y) > 0.9, jnp.inf, 0.5 * jnp.sum(args * (y - 1.0) ** 2))
+        zero = jnp.zeros(())
+        return e, e, zero, zero
+
+    opts = SolverOptions(atol=0.0, rtol=0.0, max_steps=300, window=5, ftol=1e-3)
+    out = solve(walled, np.zeros(20), SCALES, opts)
+    t = out.trace
+    assert out.stopped_by == "tolerances" and out.steps < 300 and len(np.unique(t[-11:])) == 1
+    accepted = np.flatnonzero(np.r_[True, t[1:] < t[:-1]])
+    assert (np.diff(accepted) - 1).max() >= 5  # a run of a window's rejections that went on
+    more = solve(walled, np.zeros(20), SCALES, opts, restarts=2)
+    assert more.runs > 1 and more.steps > out.steps and more.trace[-1] <= t[-1]
 
 
 def test_floor_penalty_is_zero_above_the_floors_and_quadratic_below():

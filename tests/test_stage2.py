@@ -129,15 +129,16 @@ def test_stage_2_is_skipped_on_a_seeded_start_and_runs_on_the_thesis_start():
 
 def test_polish_solves_stop_on_their_own_energy_test():
     """A polish solve that stopped on the energy test lowered the energy by at most
-    ``polish_ftol`` of it over its last ``window`` accepted steps (its recorded values)."""
+    ``polish_ftol`` of it over its last ``window`` evaluations (its trace, whose last
+    entry is its last accepted energy)."""
     _, res = _run(skip_seeded=True, polish_ftol=1e-3)
     snaps = [r for r in res.records if r.stage == "snap"]
     window = Options().solve.window
     stopped = [r for r in snaps if r.stopped_by == "energy"]
     assert stopped
     for r in stopped:
-        e = r.values[np.isfinite(r.values[:, 0]), 0]
-        assert len(e) > window
+        e = r.trace
+        assert len(e) == r.steps > window and e[-1] == r.values[-1, 0]
         assert e[-1 - window] - e[-1] <= 1e-3 * abs(e[-1]) + 1e-15
     _, strict = _run(skip_seeded=True, polish_ftol=1e-5)
     assert sum(r.steps for r in strict.records if r.stage == "snap") > sum(r.steps for r in snaps)
