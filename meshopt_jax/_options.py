@@ -126,14 +126,9 @@ class SolveOptions:
             0.0396), zigzag 634 -> 411 (q min 0.560 -> 0.579), model1 380 -> 334, model2
             221 -> 200, zigzag_smooth 301 -> 278, the same q mean and f1 within 0.0003;
             faulted 296 -> 298, q min 0.728 -> 0.662 on seed 0 but the same within 0.006
-            on seeds 1-3. Counted in evaluations, not accepted steps (zigzag's polish
-            solves took 239 and 132 evaluations for 14 and 6 accepted steps), with
-            ``2 window`` rejections in a row as a small-change stop (`_solvers`): zigzag
-            411 -> 273 steps a run, zigzag_smooth 278 -> 100, model1 334 -> 234, faulted
-            298 -> 221, model2 200 -> 188, closing_layer 387 -> 168, model2 at 1e4
-            triangles 363 -> 274 (bench_curves, bench_end_to_end); q min, q mean, f1 and
-            smallest di/scl within 0.004 (model1's q min 0.789 -> 0.785; closing_layer's 0.687 ->
-            0.742), the fit within 0.0001 scl.
+            on seeds 1-3. Counted in evaluations, not accepted steps (`_solvers`): zigzag
+            411 -> 273 steps a run, the built-in models 100-273, model2 at 1e4 363 -> 274;
+            q min, q mean, f1, smallest di/scl within 0.004, the fit within 0.0001 scl.
         progress_every: steps between two progress reports of a solve.
         bucket: pad every solve's vertex and triangle arrays to the next of eight sizes
             per octave (`_problem.shape_bucket`: at most 12.5 % more), with fixed unused

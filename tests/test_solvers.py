@@ -56,23 +56,24 @@ def test_the_energy_test_stops_a_solve_whose_energy_no_longer_falls():
     assert off.steps > out.steps
 
 
+def _walled(y, args):
+    """The quadratic behind a wall: +inf where any y passes 0.9 (its minimum, 1, lies past it)."""
+    e = jnp.where(jnp.max(y) > 0.9, jnp.inf, 0.5 * jnp.sum(args * (y - 1.0) ** 2))
+    zero = jnp.zeros(())
+    return e, e, zero, zero
+
+
 def test_the_energy_test_counts_rejected_steps():
     """Against a wall (+inf past 0.9) the backtracking search keeps rejecting steps: the
     solve stops on the energy test with fewer accepted steps than the window (so a test
     counted in accepted steps could not have stopped it yet); without the test it runs on
     to its budget."""
-
-    def walled(y, args):
-        e = jnp.where(jnp.max(y) > 0.9, jnp.inf, 0.5 * jnp.sum(args * (y - 1.0) ** 2))
-        zero = jnp.zeros(())
-        return e, e, zero, zero
-
     opts = SolverOptions(atol=0.0, rtol=0.0, max_steps=300, window=20, ftol=1e-3)
-    out = solve(walled, np.zeros(20), SCALES, opts)
+    out = solve(_walled, np.zeros(20), SCALES, opts)
     assert out.stopped_by == "energy" and out.steps < 300 and len(out.values) <= 20
     t = out.trace
     assert t[-21] - t[-1] <= 1e-3 * abs(t[-1]) and np.isfinite(t).all()
-    off = solve(walled, np.zeros(20), SCALES, dataclasses.replace(opts, ftol=0.0))
+    off = solve(_walled, np.zeros(20), SCALES, dataclasses.replace(opts, ftol=0.0))
     assert off.stopped_by == "budget" and off.steps == 300
 
 
@@ -80,19 +81,13 @@ def test_twice_the_window_with_no_step_accepted_stops_as_optimistix_s_test():
     """Where the search rejects ``2 window`` steps in a row the solve ends as on
     optimistix's small-change test ("tolerances"), so a restart with a fresh history
     follows; a run of rejections shorter than that goes on."""
-
-    def walled(y, args):
-        e = jnp.where(jnp.max(y) > 0.9, jnp.inf, 0.5 * jnp.sum(args * (y - 1.0) ** 2))
-        zero = jnp.zeros(())
-        return e, e, zero, zero
-
     opts = SolverOptions(atol=0.0, rtol=0.0, max_steps=300, window=5, ftol=1e-3)
-    out = solve(walled, np.zeros(20), SCALES, opts)
+    out = solve(_walled, np.zeros(20), SCALES, opts)
     t = out.trace
     assert out.stopped_by == "tolerances" and out.steps < 300 and len(np.unique(t[-11:])) == 1
     accepted = np.flatnonzero(np.r_[True, t[1:] < t[:-1]])
     assert (np.diff(accepted) - 1).max() >= 5  # a run of a window's rejections that went on
-    more = solve(walled, np.zeros(20), SCALES, opts, restarts=2)
+    more = solve(_walled, np.zeros(20), SCALES, opts, restarts=2)
     assert more.runs > 1 and more.steps > out.steps and more.trace[-1] <= t[-1]
 
 
