@@ -75,9 +75,9 @@ class SolveOutcome:
     ``values``: ``(k, 4)`` (total, f1, f2, f3) at each accepted step (the first row is the
     start); ``trace``: ``(evaluations,)`` the last accepted total after each evaluation
     (what the energy test reads); ``evaluations``: function evaluations (one per optimiser
-    step, accepted or not); ``stopped_by``: "energy" (the windowed decrease test of ``SolverOptions``),
-    "tolerances" (optimistix's Cauchy test, or ``2 window`` evaluations with no step
-    accepted), "budget" or "error"; ``traces``: traces of the
+    step, accepted or not); ``stopped_by``: "energy" (the windowed decrease test of
+    ``SolverOptions``), "tolerances" (optimistix's Cauchy test, or ``2 window``
+    evaluations with no step accepted), "budget" or "error"; ``traces``: traces of the
     solve's loop during this call (1 where it was compiled here, 0 where one in memory or,
     exported, on disk was reused: `_solve_store`)."""
 
@@ -119,14 +119,15 @@ def _loop_body(solver, fn, args, window: int, ftol):
         terminate, result = solver.terminate(fn, y, args, {}, new, frozenset())
         # The energy test: the last ``window`` evaluations, rejected steps included, lowered
         # it, but by at most ftol of itself (counted in accepted steps, a search that keeps
-        # shrinking its step ran on: zigzag's first polish solve took 239 evaluations for 14
-        # accepted steps). A window with no step accepted is no evidence yet: the search may still be
-        # shrinking a step that then goes on (zigzag_smooth's second stage-2 round without
-        # snapping, 26 rejections in a row; stopped at 20 it ended at 871 against 0.90, so
-        # too after restarts). Twice the window (the step shrunk 2^40-fold, 1e-12) is the
-        # small change optimistix's test stops on, and ends the same way (restarted with a
-        # fresh history): zigzag's polish solves rejected 39-53 in a row (273 steps a run
-        # instead of 411, its quality table unchanged; stopped as converged, 227).
+        # shrinking its step ran on: zigzag's first polish solve took 239 evaluations for
+        # 14 accepted steps). A window with no step accepted is no evidence yet: the search
+        # may still be shrinking a step that then goes on (zigzag_smooth's second stage-2
+        # round without snapping, 26 rejections in a row; stopped at 20 it ended at 871
+        # against 0.90, so too after restarts). Twice the window (the step shrunk 2^40-fold,
+        # 1e-12) is the small change optimistix's test stops on, and ends the same way
+        # (restarted with a fresh history): zigzag's polish solves rejected 39-53 in a row
+        # (273 steps a run instead of 411, its quality table unchanged; stopped as
+        # converged, 227).
         f_then = trace[jnp.maximum(k - window, 0)]
         flat = (ftol > 0) & (k >= window) & (f_now < f_then) & (f_then - f_now <= ftol * jnp.abs(f_now))
         stuck = (ftol > 0) & (k >= 2 * window) & (f_now == trace[jnp.maximum(k - 2 * window, 0)])
