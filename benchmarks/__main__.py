@@ -66,7 +66,8 @@ def main(argv=None) -> dict[str, str]:
     def initial():
         from benchmarks import bench_initial
 
-        return {bench_initial.TITLE: bench_initial.table(bench_initial.run(sizes))}
+        warm = bench_initial.warm_up()
+        return {bench_initial.TITLE: bench_initial.table(bench_initial.run(sizes), warm)}
 
     def crossings():
         from benchmarks import bench_crossings

@@ -2,7 +2,8 @@
 
 Built-in model 1 with scaleref chosen for each target count (default padding). Times
 `initial_mesh` end to end (size field, count check, points, smoothing, Delaunay, Mesh
-validation and Hilbert reordering); host code only, so no compilation to separate.
+validation and Hilbert reordering), after a small warm-up mesh has loaded the compiled
+DistMesh steps (Numba's cache; compiled there once per install).
 Writes the table into the "## Initial mesh" section of benchmarks/RESULTS.md.
 
     python -m benchmarks.bench_initial [--targets 1e4 1e5 1e6] [--no-write]
@@ -54,6 +55,15 @@ def scaleref_for(ex, target):
     return float(s)
 
 
+def warm_up() -> float:
+    """Seconds to load (or, the first time after an install, compile) the compiled DistMesh
+    steps (`_bar_steps`, Numba's on-disk cache), on a small mesh, so the timings leave it out."""
+    t0 = time.perf_counter()
+    ex = examples.load("model1")
+    initial_mesh(ex.model, ex.curves, scaleref=ex.scaleref, options=InitialMeshOptions(on_curves=False))
+    return time.perf_counter() - t0
+
+
 def run(targets):
     ex = examples.load("model1")
     rows = []
@@ -81,15 +91,17 @@ def run(targets):
     return rows
 
 
-def table(rows) -> str:
+def table(rows, warm: float) -> str:
     lines = [
         f"`python -m benchmarks.bench_initial`; {machine()}; SciPy {scipy.__version__}.",
         "",
         "Built-in model 1, scaleref set for each target, default padding (2 max scl); wall time of "
-        "`initial_mesh` end to end (host NumPy/SciPy only, nothing to compile: size field, count check, "
-        "points, DistMesh steps, Delaunay, Mesh validation, Hilbert reordering); q = 2 di/do; di/scl "
+        "`initial_mesh` end to end (host code: size field, count check, points, DistMesh steps, Delaunay, "
+        "Mesh validation, Hilbert reordering); the DistMesh steps are Numba-compiled (`_bar_steps`), loaded "
+        f"from Numba's cache or compiled once per install by a small warm-up mesh first ({warm:.1f} s in this "
+        "run, the first mesh's size field and Numba's threads included), then timed; q = 2 di/do; di/scl "
         "with scl at the centroid; f1 = sqrt(mean (di/scl - 1)^2); CPU: the process's CPU time, all "
-        "threads (the KD-tree queries use both cores), steadier than the wall time on a shared machine; "
+        "threads (the KD-tree queries and the DistMesh steps use both cores), steadier than the wall time on a shared machine; "
         "defects: the share of vertices whose triangle count is not an equilateral mesh's (`_valence`; the "
         "box's padding included).",
         "",
@@ -103,7 +115,10 @@ def table(rows) -> str:
             f"| {r['triangles'] / r['expected']:.3f} | {r['seconds']:.2f} | {r['cpu']:.2f} | {r['qmin']:.3f} | {r['qmean']:.4f} "
             f"| {r['med']:.4f} | {r['frac']:.4f} | {r['f1']:.4f} | {r['defects']:.3f} |"
         )
-    lines += ["", "Target: 1e6 triangles in under 60 s on the 2-core machine (Gmsh: about 45 s there)."]
+    lines += [
+        "",
+        "Targets: 1e6 triangles in under 60 s on the 2-core machine (Gmsh: about 45 s there); issue 18: under 10 s.",
+    ]
     return "\n".join(lines)
 
 
@@ -112,9 +127,11 @@ def main():
     ap.add_argument("--targets", type=float, nargs="+", default=[1e4, 1e5, 1e6])
     ap.add_argument("--no-write", action="store_true", help="print only, leave RESULTS.md alone")
     args = ap.parse_args()
+    warm = warm_up()
+    print(f"compiled DistMesh steps loaded in {warm:.2f} s", flush=True)
     rows = run(args.targets)
     if not args.no_write:
-        write_section(TITLE, table(rows))
+        write_section(TITLE, table(rows, warm))
         print(f"wrote the '## {TITLE}' section of benchmarks/RESULTS.md")
 
 

@@ -15,18 +15,19 @@ mesh with NumPy and SciPy only:
 3. a final Delaunay, degenerate triangles removed, every triangle counter-clockwise.
 
 Only the first Delaunay is Qhull's; each later one is a flip repair of the last and the
-crowded vertices are cut out of it (`_delaunay`: the same triangles). Measured on model2
-at 1.4e6 triangles (the end-to-end benchmark's 1e6 in the domain) on the shared 2-core
-machine: 28.4 s of CPU instead of 58.8 s (three Qhull calls, float64 bars, 11 KD-tree
-queries before), same counts, q mean 0.968 instead of 0.960. What is left there: Qhull
-6.2 s, the 50 kNN steps 7.0 s, 6 KD-tree queries 4.2 s, the 15 edge steps 2.9 s, the flip
-repairs 2.5 s, the size field 2.1 s (all at the former 50 + 15 steps). The default is
-200 + 60 steps (`InitialMeshOptions`, measured there on the banded start).
+crowded vertices are cut out of it (`_delaunay`: the same triangles). The steps themselves
+are compiled loops (`_bar_steps`, Numba), and the size field is sampled by a compiled
+copy of its bilinear interpolation. `benchmarks/bench_initial.py` on model1 at 1e6
+triangles (the shared 2-core machine): 27.4 s, against 50.6 s with the NumPy steps
+(float32 bars) in the same day's run; at 1e5 1.9 s against 5.0 s. What is left at 1e6
+(cProfile): the Delaunay work 14.4 s (Qhull 5.2 s, the ten flip repairs of the 60
+edge steps 8.2 s), the edge lists 2.4 s, the 260 steps 4.0 s, the KD-tree queries 1.7 s,
+the seed points 1.3 s.
 
 Here ``h = sqrt(3) * scl`` is the edge length of an equilateral triangle whose inscribed
 diameter is ``scl``.
 
-Everything here is host code (NumPy/SciPy), vectorised over points and edges.
+Everything here is host code: NumPy/SciPy vectorised over points and edges, and the compiled steps.
 
 To start from an existing mesh instead (Gmsh, Triangle, ...), use
 ``Mesh.from_file(path)`` or ``Mesh(points, triangles, fixed, orient=True)``: both validate
@@ -35,6 +36,7 @@ and re-orient the triangles, and the rest of the pipeline accepts any ``Mesh``.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -44,6 +46,7 @@ from jaxtyping import Bool, Float, Int
 from scipy.spatial import cKDTree
 
 from ._curves import Curve, as_curves, domain_curve
+from ._bar_steps import bar_step, bilinear, edge_csr
 from ._delaunay import remove_vertices, repair, triangulate, unique_edges
 from ._errors import MeshoptError
 from ._mesh import Mesh
@@ -74,51 +77,16 @@ def _morton_order(p: np.ndarray, box, bits: int = 20) -> np.ndarray:
     return np.argsort(spread(s[:, 0]) | (spread(s[:, 1]) << np.uint64(1)), kind="stable")
 
 
-def _force(L, hb, fscale: float, deltat: float):
-    """DistMesh's bar factor deltat * max(L0 - L, 0) / L with L0 = hb * fscale *
-    sqrt(sum L^2 / sum hb^2) (Persson & Strang 2004), any shape of bars; the sums in float64."""
-    scale = fscale * np.sqrt(np.square(L).sum(dtype=np.float64) / np.square(hb).sum(dtype=np.float64))
-    return deltat * np.maximum(hb * L.dtype.type(scale) - L, 0.0) / L
-
-
-def _apply_move(p, d, hp, box, tol, pinned):
-    """Host: move ``p (n, 2)`` by ``d (n, 2)``, vertices on a box side sliding along it,
-    corners and ``pinned`` still; returns the new points and the largest move / h."""
-    xmin, xmax, zmin, zmax = box
-    d[(np.abs(p[:, 0] - xmin) < tol) | (np.abs(p[:, 0] - xmax) < tol), 0] = 0.0
-    d[(np.abs(p[:, 1] - zmin) < tol) | (np.abs(p[:, 1] - zmax) < tol), 1] = 0.0
-    if pinned is not None:
-        d[pinned] = 0.0
-    new = np.clip(p + d, [xmin, zmin], [xmax, zmax])
-    return new, float(np.sqrt(np.max((d[:, 0] ** 2 + d[:, 1] ** 2) / np.square(hp))))
-
-
-def _knn_step(p, hp, nb, box, tol, pinned=None, fscale: float = 1.2, deltat: float = 0.2):
-    """Host: one DistMesh step on the bars from each vertex to its neighbours ``nb (n, k)``
-    (the force on the vertex only). A dense (n, k) table: no scatter. The bars in
-    float32: the step is memory-bound, and float32 took a third of the time of float64 at
-    7e5 vertices; coordinates from the box corner round to 6e-8 of the box, on model2 at
-    1e6 triangles 1e-4 of the spacing, far below the moves (0.07 h a step at the end)."""
-    q = (p - np.array([box[0], box[2]])).astype(np.float32)
-    x, z, h = np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1]), hp.astype(np.float32)
-    dx, dz = x[:, None] - x[nb], z[:, None] - z[nb]  # (n, k) each
-    L = np.sqrt(dx * dx + dz * dz)
-    F = _force(L, 0.5 * (h[:, None] + h[nb]), fscale, deltat)
-    # einsum: a quarter of the time of .sum(1) over the short axis
-    d = np.column_stack([np.einsum("nk,nk->n", F, dx), np.einsum("nk,nk->n", F, dz)]).astype(np.float64)  # (n, 2)
-    return _apply_move(p, d, hp, box, tol, pinned)
-
-
-def _edge_step(p, hp, bars, box, tol, pinned=None, fscale: float = 1.2, deltat: float = 0.2):
-    """Host: one DistMesh step on the undirected edges ``bars (e, 2)``, equal and opposite
-    forces at the two ends (the same step as the two directed bars of each edge)."""
-    i, j = bars[:, 0], bars[:, 1]
-    bv = p[i] - p[j]  # (e, 2)
-    L = np.sqrt(bv[:, 0] ** 2 + bv[:, 1] ** 2)
-    f = _force(L, 0.5 * (hp[i] + hp[j]), fscale, deltat)[:, None] * bv  # (e, 2)
+def _knn_bars(p: Float[np.ndarray, "n 2"], knn: int) -> tuple[Int[np.ndarray, " n1"], Int[np.ndarray, " b"]]:
+    """Host: each vertex's bars to its ``knn`` nearest neighbours, as CSR (indptr, idx)."""
+    _, nb = cKDTree(p, balanced_tree=False, compact_nodes=False).query(p, k=knn + 1, workers=-1)
     n = len(p)
-    d = np.column_stack([np.bincount(i, f[:, c], n) - np.bincount(j, f[:, c], n) for c in (0, 1)])
-    return _apply_move(p, d, hp, box, tol, pinned)
+    return np.arange(0, n * knn + 1, knn, dtype=np.int64), np.ascontiguousarray(nb[:, 1:], dtype=np.int64).reshape(-1)
+
+
+def _edge_bars(tri: Int[np.ndarray, "m 3"], n: int) -> tuple[Int[np.ndarray, " n1"], Int[np.ndarray, " b"]]:
+    """Host: each vertex's bars along the triangles' edges, both directions, as CSR."""
+    return edge_csr(unique_edges(tri, n), n)
 
 
 # The nearest-neighbour bars are re-queried when 1% of the vertices have moved ttol since
@@ -126,14 +94,6 @@ def _edge_step(p, hp, bars, box, tol, pinned=None, fscale: float = 1.2, deltat: 
 # moving 0.07 h a step. Measured on model2 at 1.4e5 triangles: 6 queries instead of 11 in
 # the 50 steps, q mean 0.969 instead of 0.966, f1 0.039 instead of 0.042 (at 0.999: 8, 0.968).
 KNN_REBUILD_SHARE = 0.01
-
-
-def _moved(p, plast, hp, ttol: float, share: float) -> bool:
-    """Whether more than ``share`` of the vertices (0: any) have moved more than ttol of
-    their spacing since ``plast`` (host; a count, cheaper than a quantile)."""
-    u = p - plast  # (n, 2)
-    far = u[:, 0] ** 2 + u[:, 1] ** 2 > np.square(ttol * hp)
-    return bool(np.count_nonzero(far) > share * len(p))
 
 
 def _delaunay_of(p, previous, box, tol):
@@ -166,29 +126,24 @@ def _distmesh(
     """
     xmin, xmax, zmin, zmax = box
     tol = 1e-9 * max(xmax - xmin, zmax - zmin)
-    plast = np.full_like(p, np.inf)
-    hp = hfun(p)
+    plast = p
     nrebuild = 0
     tri = None
     total = iterations + polish
+    rebuild = True
     for it in range(total):
         delaunay_phase = it >= iterations
-        if delaunay_phase and it == iterations:
-            plast = np.full_like(p, np.inf)
-        if _moved(p, plast, hp, ttol, 0.0 if delaunay_phase else KNN_REBUILD_SHARE):
+        hp = hfun(p)
+        if rebuild or it == iterations:
             if delaunay_phase:
                 tri = _delaunay_of(p, tri, box, tol)
-                bars = unique_edges(tri, len(p))
+                indptr, idx = _edge_bars(tri, len(p))
             else:
-                _, nb = cKDTree(p, balanced_tree=False, compact_nodes=False).query(p, k=knn + 1, workers=-1)
-                nb = nb[:, 1:]  # (n, knn) without the vertex itself
-            plast = p.copy()
+                indptr, idx = _knn_bars(p, knn)
+            plast = p
             nrebuild += 1
-        hp = hfun(p)
-        if delaunay_phase:
-            p, move = _edge_step(p, hp, bars, box, tol, pinned=pinned)
-        else:
-            p, move = _knn_step(p, hp, nb, box, tol, pinned=pinned)
+        p, move, far = bar_step(p, hp, indptr, idx, pinned, box, tol, plast, ttol)
+        rebuild = far > (0 if delaunay_phase else KNN_REBUILD_SHARE * len(p))
         if report is not None:
             report(it + 1, total, move, nrebuild)
     return p, tri, plast
@@ -354,8 +309,10 @@ def initial_mesh(
     expected = expected_triangles(field, corners)
     check_triangle_count(expected, limit=options.max_triangles, allow_large=options.allow_large)
 
+    # the field's own doubles, from the compiled sampler (14 -> 2 ms a step at 5e5 vertices)
+    sample = functools.partial(bilinear, field.values, field.origin, field.spacing)
     points, triangles, pinned = size_adapted_mesh(
-        field.sample, box, seed=options.seed, iterations=options.iterations, polish=options.delaunay_iterations,
+        sample, box, seed=options.seed, iterations=options.iterations, polish=options.delaunay_iterations,
         progress=progress, curves=curves if options.on_curves else (), return_pinned=True,
     )
     tol = 1e-9 * max(box[1] - box[0], box[3] - box[2])

@@ -308,26 +308,64 @@ def _reference_step(p, hp, src, dst, box, fscale=1.2, deltat=0.2):
 
 
 def test_distmesh_steps_match_a_bar_by_bar_reference():
-    from scipy.spatial import cKDTree
-
-    from meshopt_jax._delaunay import triangulate, unique_edges
-    from meshopt_jax._initial import _edge_step, _knn_step
+    from meshopt_jax._bar_steps import bar_step
+    from meshopt_jax._delaunay import triangulate
+    from meshopt_jax._initial import _edge_bars, _knn_bars
 
     rng = np.random.default_rng(8)
     p, _ = _box_points(rng, n_side=5, n_inner=40)
     p = p * [300.0, 200.0] + [1000.0, 500.0]
     box = (1000.0, 1300.0, 500.0, 700.0)
     hp = 25.0 + 10.0 * rng.random(len(p))
-    _, nb = cKDTree(p).query(p, k=7)
-    nb = nb[:, 1:]
-    got, _ = _knn_step(p, hp, nb, box, 1e-9)
-    want = _reference_step(p, hp, np.repeat(np.arange(len(p)), 6), nb.ravel(), box)
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-4)  # float32 bars: 1e-6 of the 300 m box
-    assert np.abs(want - p).max() > 1.0  # the step does move vertices
-    bars = unique_edges(triangulate(p), len(p))
-    got, _ = _edge_step(p, hp, bars, box, 1e-9)
-    both = np.concatenate([bars, bars[:, ::-1]])
-    np.testing.assert_allclose(got, _reference_step(p, hp, both[:, 0], both[:, 1], box), rtol=0, atol=1e-9)
+    free = np.zeros(len(p), bool)
+    for indptr, idx in (_knn_bars(p, 6), _edge_bars(triangulate(p), len(p))):
+        src = np.repeat(np.arange(len(p)), np.diff(indptr))
+        want = _reference_step(p, hp, src, idx, box)
+        got, move, far = bar_step(p, hp, indptr, idx, free, box, 1e-9, p, 0.25)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+        assert np.abs(want - p).max() > 1.0  # the step does move vertices
+        u = np.linalg.norm(want - p, axis=1)
+        assert far == np.count_nonzero(u > 0.25 * hp)
+        np.testing.assert_allclose(move, np.max(u / hp), rtol=1e-9)
+        # pinned vertices stay where they are, the others as before
+        pinned = rng.random(len(p)) < 0.3
+        held, _, _ = bar_step(p, hp, indptr, idx, pinned, box, 1e-9, p, 0.25)
+        np.testing.assert_array_equal(held[pinned], p[pinned])
+        np.testing.assert_allclose(held[~pinned], want[~pinned], rtol=0, atol=1e-9)
+    # the edge bars are each triangle edge once from each end
+    t = triangulate(p)
+    indptr, idx = _edge_bars(t, len(p))
+    pairs = {(int(s), int(d)) for s, d in zip(np.repeat(np.arange(len(p)), np.diff(indptr)), idx)}
+    edges = {(int(t[k, i]), int(t[k, (i + 1) % 3])) for k in range(len(t)) for i in range(3)}
+    assert pairs == edges | {(d, s) for s, d in edges}
+
+
+def test_the_mesh_does_not_depend_on_the_number_of_threads():
+    import numba
+
+    def scl(p):
+        return 20.0 + 0.01 * p[:, 0]
+
+    box = (0.0, 2000.0, 0.0, 1000.0)
+    many = size_adapted_mesh(scl, box, seed=2)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        one = size_adapted_mesh(scl, box, seed=2)
+    finally:
+        numba.set_num_threads(before)
+    for a, b in zip(many, one):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_compiled_bilinear_gives_the_host_doubles():
+    from meshopt_jax._bar_steps import bilinear
+    from meshopt_jax._grid import bilinear_host
+
+    rng = np.random.default_rng(3)
+    values = rng.random((7, 11)) * 100
+    pts = rng.random((500, 2)) * [14.0, 9.0] - [2.0, 1.5]  # inside and outside the grid
+    np.testing.assert_array_equal(bilinear(values, (0.5, -0.25), (1.1, 1.2), pts), bilinear_host(values, (0.5, -0.25), (1.1, 1.2), pts))
 
 
 def test_the_flip_repairs_give_the_mesh_that_qhull_everywhere_gives(monkeypatch):
