@@ -29,9 +29,9 @@ _CHUNKS = 64
 
 
 @numba.njit(cache=True, parallel=True)
-def _length_scale(x, z, h, indptr, idx):  # pragma: no cover - compiled
+def _length_scale(p, h, indptr, idx):  # pragma: no cover - compiled
     """sqrt(sum L^2 / sum hb^2) over all bars, hb the mean h of the two ends."""
-    n = len(x)
+    n = len(p)
     part = np.zeros((_CHUNKS, 2))
     for c in numba.prange(_CHUNKS):
         lo, hi = c * n // _CHUNKS, (c + 1) * n // _CHUNKS
@@ -40,7 +40,7 @@ def _length_scale(x, z, h, indptr, idx):  # pragma: no cover - compiled
         for i in range(lo, hi):
             for b in range(indptr[i], indptr[i + 1]):
                 j = idx[b]
-                ex, ez = x[i] - x[j], z[i] - z[j]
+                ex, ez = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]
                 hb = 0.5 * (h[i] + h[j])
                 s1 += ex * ex + ez * ez
                 s2 += hb * hb
@@ -55,8 +55,8 @@ def _length_scale(x, z, h, indptr, idx):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, parallel=True)
-def _step(x, z, h, indptr, idx, pinned, box, tol, scale, deltat, xlast, zlast, ttol, xo, zo):  # pragma: no cover
-    n = len(x)
+def _step(p, h, indptr, idx, pinned, box, tol, scale, deltat, plast, ttol, out):  # pragma: no cover
+    n = len(p)
     xmin, xmax, zmin, zmax = box[0], box[1], box[2], box[3]
     worst = np.zeros(_CHUNKS)
     far = np.zeros(_CHUNKS, np.int64)
@@ -65,22 +65,23 @@ def _step(x, z, h, indptr, idx, pinned, box, tol, scale, deltat, xlast, zlast, t
         w = 0.0
         f = 0
         for i in range(lo, hi):
+            x, z = p[i, 0], p[i, 1]
             dx = 0.0
             dz = 0.0
             for b in range(indptr[i], indptr[i + 1]):
                 j = idx[b]
-                ex, ez = x[i] - x[j], z[i] - z[j]
+                ex, ez = x - p[j, 0], z - p[j, 1]
                 L = np.sqrt(ex * ex + ez * ez)
                 push = deltat * max(0.5 * (h[i] + h[j]) * scale - L, 0.0) / L
                 dx += push * ex
                 dz += push * ez
-            if pinned[i] or abs(x[i] - xmin) < tol or abs(x[i] - xmax) < tol:
+            if pinned[i] or abs(x - xmin) < tol or abs(x - xmax) < tol:
                 dx = 0.0  # on a vertical side it slides along it; pinned: still
-            if pinned[i] or abs(z[i] - zmin) < tol or abs(z[i] - zmax) < tol:
+            if pinned[i] or abs(z - zmin) < tol or abs(z - zmax) < tol:
                 dz = 0.0
-            xo[i] = min(max(x[i] + dx, xmin), xmax)
-            zo[i] = min(max(z[i] + dz, zmin), zmax)
-            ux, uz = xo[i] - xlast[i], zo[i] - zlast[i]
+            out[i, 0] = min(max(x + dx, xmin), xmax)
+            out[i, 1] = min(max(z + dz, zmin), zmax)
+            ux, uz = out[i, 0] - plast[i, 0], out[i, 1] - plast[i, 1]
             if ux * ux + uz * uz > (ttol * h[i]) ** 2:
                 f += 1
             w = max(w, (dx * dx + dz * dz) / (h[i] * h[i]))
@@ -103,20 +104,19 @@ def bar_step(
     Returns the moved points, the largest move over its vertex's ``h`` and how many
     moved vertices lie more than ``ttol * h`` from ``plast`` (the re-build test).
     """
-    x, z = np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1])
-    xl, zl = np.ascontiguousarray(plast[:, 0]), np.ascontiguousarray(plast[:, 1])
+    p = np.ascontiguousarray(p, dtype=np.float64)  # rows: a bar's far end is one cache line
     h = np.ascontiguousarray(h, dtype=np.float64)
-    scale = FSCALE * _length_scale(x, z, h, indptr, idx)
-    xo, zo = np.empty_like(x), np.empty_like(z)
-    move, far = _step(x, z, h, indptr, idx, pinned, np.asarray(box, np.float64), tol, scale, DELTAT, xl, zl, ttol, xo, zo)
-    return np.column_stack([xo, zo]), float(move), int(far)
+    scale = FSCALE * _length_scale(p, h, indptr, idx)
+    out = np.empty_like(p)
+    move, far = _step(p, h, indptr, idx, pinned, np.asarray(box, np.float64), tol, scale, DELTAT, np.ascontiguousarray(plast), ttol, out)
+    return out, float(move), int(far)
 
 
 @numba.njit(cache=True, parallel=True)
-def _bilinear(flat, nz, nx, x0, z0, dx, dz, x, z, out):  # pragma: no cover - compiled
-    for i in numba.prange(len(x)):
-        fx = min(max((x[i] - x0) / dx, 0.0), nx - 1.0)
-        fz = min(max((z[i] - z0) / dz, 0.0), nz - 1.0)
+def _bilinear(flat, nz, nx, x0, z0, dx, dz, p, out):  # pragma: no cover - compiled
+    for i in numba.prange(len(p)):
+        fx = min(max((p[i, 0] - x0) / dx, 0.0), nx - 1.0)
+        fz = min(max((p[i, 1] - z0) / dz, 0.0), nz - 1.0)
         ix = min(int(fx), nx - 2)
         iz = min(int(fz), nz - 2)
         tx, tz = fx - ix, fz - iz
@@ -132,7 +132,7 @@ def bilinear(values: Float[np.ndarray, "nz nx"], origin, spacing, points: Float[
     out = np.empty(len(points))
     _bilinear(
         np.ascontiguousarray(values, np.float64).reshape(-1), nz, nx, float(origin[0]), float(origin[1]),
-        float(spacing[0]), float(spacing[1]), np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1]), out,
+        float(spacing[0]), float(spacing[1]), np.ascontiguousarray(points, np.float64), out,
     )
     return out
 

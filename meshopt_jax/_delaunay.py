@@ -4,12 +4,10 @@
 counter-clockwise and the (near) zero-area ones dropped. `repair` makes the Delaunay
 triangulation of points that moved a little since a valid triangulation of them was
 made: Lawson's flips (an edge whose opposite vertex lies inside the circumcircle of the
-other triangle is flipped, rounds of independent flips, vectorised), which end on a
-locally, hence globally, Delaunay triangulation of the same points (Lawson 1977; the
-same triangles as Qhull's up to cocircular ties). Measured on the initial mesh of model2
-at 1.4e6 triangles: Qhull 5-7 s, a repair after the last DistMesh steps well under a
-second. It returns None where a triangle turned over or flattened, and the caller then
-asks Qhull.
+other triangle is flipped; compiled, `_lawson`), which end on a locally, hence globally,
+Delaunay triangulation of the same points (Lawson 1977; the same triangles as Qhull's up
+to cocircular ties). It returns None where a triangle turned over or flattened, and the
+caller then asks Qhull.
 """
 
 from __future__ import annotations
@@ -18,18 +16,10 @@ import numpy as np
 from jaxtyping import Float, Int
 from scipy.spatial import Delaunay
 
-from ._mesh import interior_edges, signed_areas_host
+from ._lawson import all_proper, lawson_flips, neighbours
+from ._mesh import signed_areas_host
 
-__all__ = ["triangulate", "repair", "unique_edges"]
-
-
-def unique_edges(tri: Int[np.ndarray, "m 3"], n: int) -> Int[np.ndarray, "e 2"]:
-    """Each edge of the triangles once, as (lower, higher) vertex index (host)."""
-    a = tri.reshape(-1).astype(np.int64)
-    b = np.roll(tri, -1, axis=1).reshape(-1).astype(np.int64)
-    key = np.sort(np.minimum(a, b) * n + np.maximum(a, b))  # a sort: np.unique took 4x longer here
-    key = key[np.r_[True, key[1:] != key[:-1]]]
-    return np.column_stack([key // n, key % n])
+__all__ = ["triangulate", "repair"]
 
 
 def _orient_clean(p: np.ndarray, tri: np.ndarray, rtol: float = 1e-10) -> np.ndarray:
@@ -51,69 +41,31 @@ def triangulate(p: Float[np.ndarray, "n 2"]) -> Int[np.ndarray, "m 3"]:
     return _orient_clean(p, Delaunay(p).simplices.astype(np.int64))
 
 
-def _incircle(p: np.ndarray, a, b, c, d) -> np.ndarray:
-    """> 0 where d lies inside the circle through the counter-clockwise a, b, c, scaled
-    by the fourth power of the local length so that one tolerance fits every size."""
-    ad, bd, cd = p[a] - p[d], p[b] - p[d], p[c] - p[d]  # (e, 2) each
-    la, lb, lc = (u[:, 0] ** 2 + u[:, 1] ** 2 for u in (ad, bd, cd))
-    det = (
-        la * (bd[:, 0] * cd[:, 1] - bd[:, 1] * cd[:, 0])
-        - lb * (ad[:, 0] * cd[:, 1] - ad[:, 1] * cd[:, 0])
-        + lc * (ad[:, 0] * bd[:, 1] - ad[:, 1] * bd[:, 0])
-    )
-    return det / np.maximum(la + lb + lc, 1e-300) ** 2
-
-
-def _flip_round(p, tri, edges, tol: float) -> np.ndarray:
-    """One round of independent Delaunay flips on the interior ``edges`` of ``tri``
-    (changed in place); returns the vertices of the flipped quads."""
-    t1, k1, t2, k2 = edges  # t1's edge k1 (corner k1 to k1 + 1) is t2's edge k2
-    a, b = tri[t1, k1], tri[t1, (k1 + 1) % 3]
-    c, d = tri[t1, (k1 + 2) % 3], tri[t2, (k2 + 2) % 3]
-    gain = _incircle(p, a, b, c, d)
-    new1, new2 = np.stack([a, d, c], axis=1), np.stack([d, b, c], axis=1)  # (e, 3)
-    cand = np.flatnonzero(gain > tol)
-    cand = cand[(signed_areas_host(p, new1[cand]) > 0) & (signed_areas_host(p, new2[cand]) > 0)]
-    if len(cand) == 0:
-        return np.zeros(0, np.int64)
-    # each triangle takes its worst edge: an edge flips where it is that of both triangles
-    cand = cand[np.argsort(-gain[cand], kind="stable")]  # largest gain first
-    owner = np.stack([t1[cand], t2[cand]], axis=1).reshape(-1)  # (2c,) in that order
-    first = np.full(len(tri), len(owner), np.int64)
-    np.minimum.at(first, owner, np.arange(len(owner)))  # each triangle's largest gain
-    rank = np.arange(len(cand))
-    chosen = cand[(first[t1[cand]] // 2 == rank) & (first[t2[cand]] // 2 == rank)]
-    tri[t1[chosen]], tri[t2[chosen]] = new1[chosen], new2[chosen]
-    return np.concatenate([a[chosen], b[chosen], c[chosen], d[chosen]])
-
-
 def repair(
     p: Float[np.ndarray, "n 2"], tri: Int[np.ndarray, "m 3"], tol: float = 1e-12, rtol: float = 1e-10,
-    max_rounds: int = 200,
-) -> Int[np.ndarray, "m 3"] | None:
+    max_flips: int | None = None, with_neighbours: bool = False, nbr: Int[np.ndarray, "m 3"] | None = None,
+):
     """The Delaunay triangulation of ``p`` from ``tri``, a triangulation of the same
-    points made before they moved, by Lawson's flips; None where ``tri`` no longer is a
-    valid triangulation of ``p`` (a triangle of area under ``rtol`` of its longest edge
-    squared, or turned over) or the flips did not end in ``max_rounds`` rounds.
+    points made before they moved, by Lawson's flips (`_lawson`, compiled); None where
+    ``tri`` no longer is a valid triangulation of ``p`` (a triangle of area under ``rtol``
+    of its longest edge squared, or turned over) or the flips did not end within
+    ``max_flips`` (default ten per triangle). With ``with_neighbours``, ``(triangles,
+    neighbours)`` (`_lawson`'s table, edge k from corner k to k + 1) or None; ``nbr``, that
+    table of ``tri`` if the caller has it (it is not changed).
 
-    After the first round only the edges at a flipped quad's vertices are tested again:
-    the triangles holding such a vertex hold every edge a flip can have changed.
+    An edge flips where the far vertex lies inside the other triangle's circumcircle by
+    more than ``tol`` (scaled by the fourth power of the local length, so that one
+    tolerance fits every size) and both new triangles are counter-clockwise.
     """
     tri = np.array(tri, dtype=np.int64)
-    if np.any(signed_areas_host(p, tri) <= rtol * _longest_squared(p, tri)):
+    x, z = np.ascontiguousarray(p[:, 0], np.float64), np.ascontiguousarray(p[:, 1], np.float64)
+    if not all_proper(x, z, tri, rtol):
         return None
-    sub = np.arange(len(tri))
-    for _ in range(max_rounds):
-        local = tri[sub]
-        t1, k1, t2, k2 = interior_edges(local)
-        moved = _flip_round(p, local, (t1, k1, t2, k2), tol)
-        if len(moved) == 0:
-            return tri
-        tri[sub] = local
-        dirty = np.zeros(len(p), bool)
-        dirty[moved] = True
-        sub = np.flatnonzero(dirty[tri].any(axis=1))
-    return None
+    nbr = neighbours(tri, len(p)) if nbr is None else np.array(nbr, dtype=np.int64)
+    limit = 10 * len(tri) if max_flips is None else int(max_flips)
+    if lawson_flips(x, z, tri, nbr, tol, limit) < 0:
+        return None
+    return (tri, nbr) if with_neighbours else tri
 
 
 def _inside_any(p, cavity, x, k: int = 10) -> np.ndarray:

@@ -14,15 +14,18 @@ mesh with NumPy and SciPy only:
    fraction of its spacing since the last one;
 3. a final Delaunay, degenerate triangles removed, every triangle counter-clockwise.
 
-Only the first Delaunay is Qhull's; each later one is a flip repair of the last and the
-crowded vertices are cut out of it (`_delaunay`: the same triangles). The steps themselves
-are compiled loops (`_bar_steps`, Numba), and the size field is sampled by a compiled
-copy of its bilinear interpolation. `benchmarks/bench_initial.py` on model1 at 1e6
-triangles (the shared 2-core machine): 27.4 s, against 50.6 s with the NumPy steps
-(float32 bars) in the same day's run; at 1e5 1.9 s against 5.0 s. What is left at 1e6
-(cProfile): the Delaunay work 14.4 s (Qhull 5.2 s, the ten flip repairs of the 60
-edge steps 8.2 s), the edge lists 2.4 s, the 260 steps 4.0 s, the KD-tree queries 1.7 s,
-the seed points 1.3 s.
+Each Delaunay is compiled (`_lawson`): the first by Bowyer-Watson insertion, each later
+one a flip repair of the last with its neighbours kept (or a fresh insertion where a
+triangle turned over), Qhull only where the insertion fails its check; the crowded
+vertices are cut out of the last (`_delaunay`: the same triangles as Qhull's). The steps
+themselves are compiled loops (`_bar_steps`), and the size field is sampled by a compiled
+copy of its bilinear interpolation. `benchmarks/bench_initial.py` on model1 (the 2-core
+AMD EPYC, the same day): 1e6 triangles in 8.8-9.1 s (NumPy steps, Qhull and NumPy flip
+repairs: 50.6 s), 1e5 in 0.86-0.95 s (5.0 s); q min at 1e6 0.652 (0.696: float64 bars, not
+float32, end elsewhere), the other quality columns the same. What is left at
+1e6 (cProfile, 12.4 s under it): the 260 steps 4.8 s (the force pass 3.3 s, the bar-length
+sums 1.5 s), the six KD-tree queries 2.1 s, the Delaunay work 2.3 s, the seed points
+1.1 s, the reordering 0.8 s.
 
 Here ``h = sqrt(3) * scl`` is the edge length of an equilateral triangle whose inscribed
 diameter is ``scl``.
@@ -47,9 +50,10 @@ from scipy.spatial import cKDTree
 
 from ._curves import Curve, as_curves, domain_curve
 from ._bar_steps import bar_step, bilinear, edge_csr
-from ._delaunay import remove_vertices, repair, triangulate, unique_edges
+from ._delaunay import remove_vertices, repair, triangulate
+from ._lawson import insert_delaunay, mesh_edges, neighbours
 from ._errors import MeshoptError
-from ._mesh import Mesh
+from ._mesh import Mesh, signed_areas_host
 from ._options import InitialMeshOptions
 from ._progress import ProgressFn, reporter
 from ._seeding import SQRT3, seed_points
@@ -84,9 +88,9 @@ def _knn_bars(p: Float[np.ndarray, "n 2"], knn: int) -> tuple[Int[np.ndarray, " 
     return np.arange(0, n * knn + 1, knn, dtype=np.int64), np.ascontiguousarray(nb[:, 1:], dtype=np.int64).reshape(-1)
 
 
-def _edge_bars(tri: Int[np.ndarray, "m 3"], n: int) -> tuple[Int[np.ndarray, " n1"], Int[np.ndarray, " b"]]:
-    """Host: each vertex's bars along the triangles' edges, both directions, as CSR."""
-    return edge_csr(unique_edges(tri, n), n)
+def _edge_bars(tri: Int[np.ndarray, "m 3"], nbr: Int[np.ndarray, "m 3"], n: int) -> tuple[Int[np.ndarray, " n1"], Int[np.ndarray, " b"]]:
+    """Host: each vertex's bars along the triangles' edges (``nbr``: `_lawson.neighbours`), both directions, as CSR."""
+    return edge_csr(mesh_edges(tri, nbr), n)
 
 
 # The nearest-neighbour bars are re-queried when 1% of the vertices have moved ttol since
@@ -96,39 +100,61 @@ def _edge_bars(tri: Int[np.ndarray, "m 3"], n: int) -> tuple[Int[np.ndarray, " n
 KNN_REBUILD_SHARE = 0.01
 
 
-def _delaunay_of(p, previous, box, tol):
-    """Host: the Delaunay triangles of ``p``: the flip repair of ``previous`` (a
-    triangulation of the same points before they moved) where it is valid, else Qhull's.
+def _delaunay_of(p, previous, box, tol) -> tuple[Int[np.ndarray, "m 3"], Int[np.ndarray, "m 3"]]:
+    """Host: the Delaunay triangles of ``p`` and their neighbours (`_lawson`): the flip
+    repair of ``previous`` (a triangulation of the same points before they moved, and its
+    neighbours, or None) where it is valid, else a fresh one (`_fresh_delaunay`).
 
     A vertex clipped onto a box side flattens the triangle it made with two side vertices;
     that triangle goes first (Qhull's triangulation drops it too)."""
     if previous is None:
-        return triangulate(p)
-    flat = np.zeros(len(previous), bool)
-    for c, v in ((0, box[0]), (0, box[1]), (1, box[2]), (1, box[3])):
-        flat |= (np.abs(p[:, c] - v) < tol)[previous].all(axis=1)
-    tri = repair(p, previous[~flat])
-    return triangulate(p) if tri is None else tri
+        return _fresh_delaunay(p, box)
+    side = np.zeros(len(p), np.uint8)  # a bit per box side the vertex lies on
+    for bit, (c, v) in enumerate(((0, box[0]), (0, box[1]), (1, box[2]), (1, box[3]))):
+        side |= (np.abs(p[:, c] - v) < tol).astype(np.uint8) << bit
+    tri, nbr = previous
+    s3 = side[tri]  # (m, 3)
+    flat = (s3[:, 0] & s3[:, 1] & s3[:, 2]) != 0
+    # the same triangles keep their neighbours: no new table unless one goes
+    out = repair(p, tri[~flat], with_neighbours=True, nbr=None if flat.any() else nbr)
+    return _fresh_delaunay(p, box) if out is None else out
+
+
+def _qhull(p: Float[np.ndarray, "n 2"]) -> tuple[Int[np.ndarray, "m 3"], Int[np.ndarray, "m 3"]]:
+    tri = triangulate(p)
+    return tri, neighbours(tri, len(p))
+
+
+def _fresh_delaunay(p: Float[np.ndarray, "n 2"], box: Box) -> tuple[Int[np.ndarray, "m 3"], Int[np.ndarray, "m 3"]]:
+    """Host: the Delaunay triangles of ``p`` by compiled insertion (`_lawson`), checked by
+    a flip repair (which also refuses a flat triangle) and by covering the box; else
+    Qhull's. With their neighbours."""
+    tri = insert_delaunay(p)
+    out = None if tri is None else repair(p, tri, with_neighbours=True)
+    area = (box[1] - box[0]) * (box[3] - box[2])
+    if out is None or not np.isclose(signed_areas_host(p, out[0]).sum(), area, rtol=1e-9, atol=0.0):
+        return _qhull(p)
+    return out
 
 
 def _distmesh(
     p: Float[np.ndarray, "n 2"], pinned: Bool[np.ndarray, " n"], hfun, box: Box,
     iterations: int, polish: int, knn: int, ttol: float, report,
-) -> tuple[Float[np.ndarray, "n 2"], Int[np.ndarray, "m 3"] | None, Float[np.ndarray, "n 2"]]:
+) -> tuple[Float[np.ndarray, "n 2"], tuple[Int[np.ndarray, "m 3"], Int[np.ndarray, "m 3"]] | None, Float[np.ndarray, "n 2"]]:
     """DistMesh (Persson & Strang 2004) on ``p (n, 2)``: first on k-nearest-neighbour bars
     (a KD-tree query is much cheaper than a Delaunay), then on the Delaunay edges,
     re-building the bars when a vertex (kNN: 1% of them) has moved more than ttol of its
     spacing since the last build (a Delaunay after the first one: a flip repair of the last).
     ``report(it, total, move, nrebuild)`` or None hears of each step.
 
-    Returns the points, the last Delaunay triangles (None if none was made) and the
-    points they were made from.
+    Returns the points, the last Delaunay triangles with their neighbours (None if none
+    was made) and the points they were made from.
     """
     xmin, xmax, zmin, zmax = box
     tol = 1e-9 * max(xmax - xmin, zmax - zmin)
     plast = p
     nrebuild = 0
-    tri = None
+    last = None
     total = iterations + polish
     rebuild = True
     for it in range(total):
@@ -136,8 +162,8 @@ def _distmesh(
         hp = hfun(p)
         if rebuild or it == iterations:
             if delaunay_phase:
-                tri = _delaunay_of(p, tri, box, tol)
-                indptr, idx = _edge_bars(tri, len(p))
+                last = _delaunay_of(p, last, box, tol)
+                indptr, idx = _edge_bars(*last, len(p))
             else:
                 indptr, idx = _knn_bars(p, knn)
             plast = p
@@ -146,11 +172,11 @@ def _distmesh(
         rebuild = far > (0 if delaunay_phase else KNN_REBUILD_SHARE * len(p))
         if report is not None:
             report(it + 1, total, move, nrebuild)
-    return p, tri, plast
+    return p, last, plast
 
 
 def _finish(
-    p: Float[np.ndarray, "n 2"], pinned: Bool[np.ndarray, " n"], tri: Int[np.ndarray, "m 3"] | None,
+    p: Float[np.ndarray, "n 2"], pinned: Bool[np.ndarray, " n"], last: tuple[Int[np.ndarray, "m 3"], Int[np.ndarray, "m 3"]] | None,
     plast: Float[np.ndarray, "n 2"], hfun, box: Box,
 ) -> tuple[Float[np.ndarray, "n2 2"], Int[np.ndarray, "m2 3"], Bool[np.ndarray, " n2"]]:
     """The final triangles of the smoothed points: crowded side points dropped, the
@@ -161,8 +187,9 @@ def _finish(
     # with the side points there: drop it.
     dside = np.minimum.reduce([p[:, 0] - xmin, xmax - p[:, 0], p[:, 1] - zmin, zmax - p[:, 1]])
     crowd = (dside > tol) & (dside < 0.3 * hfun(p)) & ~pinned
-    if tri is None or np.any(p != plast):
-        tri = _delaunay_of(p, tri, box, tol)
+    if last is None or np.any(p != plast):
+        last = _delaunay_of(p, last, box, tol)
+    tri = last[0]
     if crowd.any():  # they are left unused, and go below
         tri = remove_vertices(p, tri, crowd)
         if tri is None:
@@ -230,8 +257,8 @@ def size_adapted_mesh(
     # Z-order first, for memory locality in the bar sums and the KD-tree
     order = _morton_order(p, box)
     p, pinned = p[order], pinned[order]
-    p, tri, plast = _distmesh(p, pinned, hfun, box, iterations, polish, knn, ttol, step if progress is not None else None)
-    p, tri, pinned = _finish(p, pinned, tri, plast, hfun, box)
+    p, last, plast = _distmesh(p, pinned, hfun, box, iterations, polish, knn, ttol, step if progress is not None else None)
+    p, tri, pinned = _finish(p, pinned, last, plast, hfun, box)
     total = iterations + polish
     report("done", total, total, {"points": len(p), "triangles": len(tri), "seconds": time.perf_counter() - t0})
     if return_pinned:
@@ -309,7 +336,7 @@ def initial_mesh(
     expected = expected_triangles(field, corners)
     check_triangle_count(expected, limit=options.max_triangles, allow_large=options.allow_large)
 
-    # the field's own doubles, from the compiled sampler (14 -> 2 ms a step at 5e5 vertices)
+    # the field's own doubles, from the compiled sampler (14 -> 1.5 ms a step at 5e5 vertices)
     sample = functools.partial(bilinear, field.values, field.origin, field.spacing)
     points, triangles, pinned = size_adapted_mesh(
         sample, box, seed=options.seed, iterations=options.iterations, polish=options.delaunay_iterations,

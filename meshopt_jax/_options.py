@@ -309,7 +309,7 @@ class InitialMeshOptions:
             against 50/15, the default pipeline: at 1e4 triangles q mean 0.9891 / 0.9879,
             smallest di/scl 0.644 / 0.668; at 1e5 0.9953 / 0.9952, di/scl 0.666 / 0.623;
             at 1e6 di/scl 0.698 / 0.612 (Gmsh's 0.633), q mean 0.9986 both, f1 0.031
-            both. So 200/60, for about 4 s more of CPU at 1e5 and 40 s at 1e6 (issue 18).
+            both. So 200/60: 4 s more of CPU at 1e5, 40 s at 1e6 (NumPy steps; compiled, 4 s).
             (On the former dithered start they also annealed its defects: 24 % of the
             vertices at 50/15, 14 % at 200/60, 12 % at 400/120 on model2 at 1e5.)
         on_curves: seed vertices along every curve at the local spacing, one on every

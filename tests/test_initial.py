@@ -268,6 +268,43 @@ def test_flip_repair_gives_qhulls_triangles_after_small_moves():
     assert (signed_areas_host(q, fixed) > 0).all()
 
 
+def test_compiled_neighbours_and_edges_match_the_mesh_adjacency():
+    from meshopt_jax._delaunay import triangulate
+    from meshopt_jax._lawson import mesh_edges, neighbours
+    from meshopt_jax._mesh import triangle_neighbours
+
+    p, _ = _box_points(np.random.default_rng(9))
+    tri = triangulate(p)
+    nbr = neighbours(tri, len(p))
+    # edge k (corner k -> k + 1) is the one opposite corner k + 2
+    np.testing.assert_array_equal(nbr, triangle_neighbours(tri)[:, [2, 0, 1]])
+    edges = {tuple(sorted((int(t[i]), int(t[(i + 1) % 3])))) for t in tri for i in range(3)}
+    got = mesh_edges(tri, nbr)
+    assert len(got) == len(edges) and set(map(tuple, got.tolist())) == edges
+
+
+def test_inserted_delaunay_is_qhulls_in_general_position():
+    from meshopt_jax._delaunay import triangulate
+    from meshopt_jax._lawson import insert_delaunay, lawson_flips, neighbours
+
+    rng = np.random.default_rng(11)
+    # a box's corners, points at random places on its sides and inside: no four cocircular
+    t = rng.random((4, 30))
+    sides = np.concatenate([np.c_[t[0], 0 * t[0]], np.c_[t[1], 0 * t[1] + 1], np.c_[0 * t[2], t[2]], np.c_[0 * t[3] + 1, t[3]]])
+    p = np.concatenate([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], sides, rng.random((2000, 2))])
+    got = insert_delaunay(p)
+    assert (signed_areas_host(p, got) > 0).all()
+    np.testing.assert_allclose(signed_areas_host(p, got).sum(), 1.0, rtol=1e-12)
+    np.testing.assert_array_equal(_canon(got), _canon(triangulate(p)))
+    # a hexagonal lattice has ties only between equal choices: still a Delaunay tiling
+    lattice, _ = _box_points(rng, n_side=20, n_inner=900)
+    tiled = insert_delaunay(lattice)
+    assert len(tiled) == len(triangulate(lattice))
+    np.testing.assert_allclose(signed_areas_host(lattice, tiled).sum(), 1.0, rtol=1e-12)
+    x, z = np.ascontiguousarray(lattice[:, 0]), np.ascontiguousarray(lattice[:, 1])
+    assert lawson_flips(x, z, tiled.copy(), neighbours(tiled, len(lattice)), 1e-12, 100) == 0  # no edge to flip
+
+
 def test_flip_repair_refuses_a_turned_over_triangle():
     from meshopt_jax._delaunay import repair, triangulate
 
@@ -311,6 +348,7 @@ def test_distmesh_steps_match_a_bar_by_bar_reference():
     from meshopt_jax._bar_steps import bar_step
     from meshopt_jax._delaunay import triangulate
     from meshopt_jax._initial import _edge_bars, _knn_bars
+    from meshopt_jax._lawson import neighbours
 
     rng = np.random.default_rng(8)
     p, _ = _box_points(rng, n_side=5, n_inner=40)
@@ -318,7 +356,8 @@ def test_distmesh_steps_match_a_bar_by_bar_reference():
     box = (1000.0, 1300.0, 500.0, 700.0)
     hp = 25.0 + 10.0 * rng.random(len(p))
     free = np.zeros(len(p), bool)
-    for indptr, idx in (_knn_bars(p, 6), _edge_bars(triangulate(p), len(p))):
+    t = triangulate(p)
+    for indptr, idx in (_knn_bars(p, 6), _edge_bars(t, neighbours(t, len(p)), len(p))):
         src = np.repeat(np.arange(len(p)), np.diff(indptr))
         want = _reference_step(p, hp, src, idx, box)
         got, move, far = bar_step(p, hp, indptr, idx, free, box, 1e-9, p, 0.25)
@@ -333,8 +372,7 @@ def test_distmesh_steps_match_a_bar_by_bar_reference():
         np.testing.assert_array_equal(held[pinned], p[pinned])
         np.testing.assert_allclose(held[~pinned], want[~pinned], rtol=0, atol=1e-9)
     # the edge bars are each triangle edge once from each end
-    t = triangulate(p)
-    indptr, idx = _edge_bars(t, len(p))
+    indptr, idx = _edge_bars(t, neighbours(t, len(p)), len(p))
     pairs = {(int(s), int(d)) for s, d in zip(np.repeat(np.arange(len(p)), np.diff(indptr)), idx)}
     edges = {(int(t[k, i]), int(t[k, (i + 1) % 3])) for k in range(len(t)) for i in range(3)}
     assert pairs == edges | {(d, s) for s, d in edges}
@@ -375,13 +413,14 @@ def test_the_flip_repairs_give_the_mesh_that_qhull_everywhere_gives(monkeypatch)
     ex = examples.load("model2")
     size = size_field(ex.model, scaleref=ex.scaleref / 2)  # a size with crowded side vertices
     used = []
-    for name in ("repair", "remove_vertices"):
+    for name in ("repair", "remove_vertices", "insert_delaunay"):
         real = getattr(initial, name)
-        monkeypatch.setattr(initial, name, lambda *a, _f=real, _n=name: used.append(_n) or _f(*a))
+        monkeypatch.setattr(initial, name, lambda *a, _f=real, _n=name, **k: used.append(_n) or _f(*a, **k))
     # 50 + 15 steps: at the default 200 + 60 no side vertex is crowded by the last Delaunay
     steps = InitialMeshOptions(iterations=50, delaunay_iterations=15)
     fast = initial_mesh(ex.model, ex.curves, size=size, options=steps)
-    assert {"repair", "remove_vertices"} <= set(used)  # both fast paths ran
+    assert {"repair", "remove_vertices", "insert_delaunay"} <= set(used)  # the fast paths ran
+    monkeypatch.setattr(initial, "insert_delaunay", lambda *a, **k: None)
     monkeypatch.setattr(initial, "repair", lambda *a, **k: None)
     monkeypatch.setattr(initial, "remove_vertices", lambda *a, **k: None)
     slow = initial_mesh(ex.model, ex.curves, size=size, options=steps)
