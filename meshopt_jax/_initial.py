@@ -100,6 +100,11 @@ def _edge_bars(tri: Int[np.ndarray, "m 3"], nbr: Int[np.ndarray, "m 3"], n: int)
 KNN_REBUILD_SHARE = 0.01
 
 
+# Fewer points than this go to Qhull: it takes 0.4 s at 5e4 (7 us a point, against 0.9 us
+# for the compiled insertion), less than compiling the insertion (3.5 s, once per install).
+INSERT_MIN_POINTS = 50_000
+
+
 def _delaunay_of(p, previous, box, tol) -> tuple[Int[np.ndarray, "m 3"], Int[np.ndarray, "m 3"]]:
     """Host: the Delaunay triangles of ``p`` and their neighbours (`_lawson`): the flip
     repair of ``previous`` (a triangulation of the same points before they moved, and its
@@ -126,9 +131,11 @@ def _qhull(p: Float[np.ndarray, "n 2"]) -> tuple[Int[np.ndarray, "m 3"], Int[np.
 
 
 def _fresh_delaunay(p: Float[np.ndarray, "n 2"], box: Box) -> tuple[Int[np.ndarray, "m 3"], Int[np.ndarray, "m 3"]]:
-    """Host: the Delaunay triangles of ``p`` by compiled insertion (`_lawson`), checked by
-    a flip repair (which also refuses a flat triangle) and by covering the box; else
-    Qhull's. With their neighbours."""
+    """Host: the Delaunay triangles of ``p`` by compiled insertion (`_lawson`) from
+    `INSERT_MIN_POINTS` points on, checked by a flip repair (which also refuses a flat
+    triangle) and by covering the box; else Qhull's. With their neighbours."""
+    if len(p) < INSERT_MIN_POINTS:
+        return _qhull(p)
     tri = insert_delaunay(p)
     out = None if tri is None else repair(p, tri, with_neighbours=True)
     area = (box[1] - box[0]) * (box[3] - box[2])

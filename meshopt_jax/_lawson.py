@@ -27,8 +27,11 @@ from jaxtyping import Int
 
 __all__ = ["neighbours", "all_proper", "lawson_flips", "mesh_edges", "insert_delaunay"]
 
+# the most triangles one insertion may re-tile (a well-spaced point set needs under 20)
+_CAVITY = 4096
 
-@numba.njit(cache=True, parallel=True)
+
+@numba.njit(cache=True)
 def neighbours(tri, n):  # pragma: no cover - compiled
     """``nbr (m, 3)``: the triangle across each edge of ``tri (m, 3)`` (vertices < n), -1 on the hull."""
     m = len(tri)
@@ -46,7 +49,7 @@ def neighbours(tri, n):  # pragma: no cover - compiled
             around[fill[v]] = t
             fill[v] += 1
     nbr = np.full((m, 3), -1, np.int64)
-    for t in numba.prange(m):  # each t writes its own row only
+    for t in range(m):
         for k in range(3):
             a, b = tri[t, k], tri[t, (k + 1) % 3]
             for s in range(start[b], start[b + 1]):  # a triangle at b with the edge b -> a
@@ -73,12 +76,12 @@ def _area2(x, z, a, b, c):  # pragma: no cover - compiled
     return (x[b] - x[a]) * (z[c] - z[a]) - (z[b] - z[a]) * (x[c] - x[a])
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def all_proper(x, z, tri, rtol):  # pragma: no cover - compiled
     """Whether every triangle is counter-clockwise with twice its area above ``2 rtol``
     times its longest edge squared (`_delaunay._orient_clean`'s test, on the signed area)."""
     bad = 0
-    for t in numba.prange(len(tri)):
+    for t in range(len(tri)):
         a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
         longest = 0.0
         for u, v in ((a, b), (b, c), (c, a)):
@@ -186,13 +189,9 @@ def _walk(x, z, tri, nbr, t, v):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _grown(a, need):  # pragma: no cover - compiled
-    return a if need <= len(a) else np.concatenate((a, np.empty(max(need, 2 * len(a)) - len(a), a.dtype)))
-
-
-@numba.njit(cache=True)
 def _cavity(x, z, tri, nbr, stamp, mark, t, v, cav):  # pragma: no cover - compiled
-    """The triangles connected to t whose circumcircle holds v (stamped ``mark``)."""
+    """How many triangles connected to t have a circumcircle that holds v (stamped
+    ``mark``, listed in ``cav``); -1 if more than ``cav`` holds."""
     stamp[t] = mark
     cav[0] = t
     nc = 1
@@ -203,16 +202,18 @@ def _cavity(x, z, tri, nbr, stamp, mark, t, v, cav):  # pragma: no cover - compi
         for k in range(3):
             u = nbr[s, k]
             if u >= 0 and stamp[u] != mark and _incircle(x, z, tri[u, 0], tri[u, 1], tri[u, 2], v) > 0:
+                if nc == len(cav):
+                    return -1
                 stamp[u] = mark
-                cav = _grown(cav, nc + 1)
                 cav[nc] = u
                 nc += 1
-    return cav, nc
+    return nc
 
 
 @numba.njit(cache=True)
 def _rim(tri, nbr, stamp, mark, cav, nc, rim):  # pragma: no cover - compiled
-    """The cavity's boundary edges (a, b) with the triangle outside each, as rows of ``rim``."""
+    """The cavity's boundary edges (a, b) with the triangle outside each, as rows of
+    ``rim``: their count, -1 if more than ``rim`` holds."""
     ne = 0
     for i in range(nc):
         s = cav[i]
@@ -220,10 +221,10 @@ def _rim(tri, nbr, stamp, mark, cav, nc, rim):  # pragma: no cover - compiled
             u = nbr[s, k]
             if u < 0 or stamp[u] != mark:
                 if ne == len(rim):
-                    rim = np.concatenate((rim, np.empty_like(rim)))
+                    return -1
                 rim[ne, 0], rim[ne, 1], rim[ne, 2] = tri[s, k], tri[s, (k + 1) % 3], u
                 ne += 1
-    return rim, ne
+    return ne
 
 
 @numba.njit(cache=True)
@@ -263,18 +264,18 @@ def _insert_all(x, z):  # pragma: no cover - compiled
     stamp = np.zeros(2 * n + 8, np.int64)
     tri[0, 0], tri[0, 1], tri[0, 2] = n - 3, n - 2, n - 1
     count = 1
-    cav, rim = np.empty(64, np.int64), np.empty((64, 3), np.int64)
-    slots, made = np.empty(64, np.int64), np.empty(64, np.int64)
+    # a cavity holds a handful of triangles; a bigger one means a degenerate point set
+    cav, rim = np.empty(_CAVITY, np.int64), np.empty((_CAVITY + 2, 3), np.int64)
+    slots, made = np.empty(_CAVITY + 2, np.int64), np.empty(_CAVITY + 2, np.int64)
     last = 0
     for v in range(n - 3):
         t = _walk(x, z, tri, nbr, last, v)
         if t < 0:
             return tri, -1
-        cav, nc = _cavity(x, z, tri, nbr, stamp, v + 1, t, v, cav)
-        rim, ne = _rim(tri, nbr, stamp, v + 1, cav, nc, rim)
-        if ne != nc + 2:  # the cavity is not a disc (rounding): let Qhull do it
+        nc = _cavity(x, z, tri, nbr, stamp, v + 1, t, v, cav)
+        ne = -1 if nc < 0 else _rim(tri, nbr, stamp, v + 1, cav, nc, rim)
+        if ne != nc + 2:  # too big, or not a disc (rounding): let Qhull do it
             return tri, -1
-        slots, made = _grown(slots, ne), _grown(made, ne)
         for i in range(ne):  # a fan has two triangles more than its cavity
             slots[i] = cav[i] if i < nc else count + i - nc
         if not _fan(x, z, tri, nbr, stamp, rim, ne, v, slots, made):

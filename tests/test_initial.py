@@ -413,6 +413,7 @@ def test_the_flip_repairs_give_the_mesh_that_qhull_everywhere_gives(monkeypatch)
     ex = examples.load("model2")
     size = size_field(ex.model, scaleref=ex.scaleref / 2)  # a size with crowded side vertices
     used = []
+    monkeypatch.setattr(initial, "INSERT_MIN_POINTS", 0)  # the insertion at this size too
     for name in ("repair", "remove_vertices", "insert_delaunay"):
         real = getattr(initial, name)
         monkeypatch.setattr(initial, name, lambda *a, _f=real, _n=name, **k: used.append(_n) or _f(*a, **k))
