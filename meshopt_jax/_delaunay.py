@@ -1,4 +1,4 @@
-"""Delaunay triangulations on the host (NumPy/SciPy): Qhull's, and a flip repair.
+"""Delaunay triangulations on the host: Qhull's (SciPy), and a compiled flip repair.
 
 `triangulate` is ``scipy.spatial.Delaunay`` (Qhull) with every triangle turned
 counter-clockwise and the (near) zero-area ones dropped. `repair` makes the Delaunay
@@ -7,7 +7,7 @@ made: Lawson's flips (an edge whose opposite vertex lies inside the circumcircle
 other triangle is flipped; compiled, `_lawson`), which end on a locally, hence globally,
 Delaunay triangulation of the same points (Lawson 1977; the same triangles as Qhull's up
 to cocircular ties). It returns None where a triangle turned over or flattened, and the
-caller then asks Qhull.
+caller then triangulates afresh (`_initial`: a compiled insertion, or Qhull).
 """
 
 from __future__ import annotations

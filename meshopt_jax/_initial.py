@@ -3,7 +3,7 @@
 Thesis 5-1 starts the optimisation from a MESH2D mesh of the extended domain whose
 element sizes already follow ``scl`` (eq. 5-1); chapter 6 reports that a plain Delaunay
 mesh without the size field made the optimisation much harder. This module builds that
-mesh with NumPy and SciPy only:
+mesh on the host, with NumPy, SciPy and a few Numba-compiled loops:
 
 1. starting points (`_seeding`): hexagonal lattices, one per size band, at density ``1 / h(x)^2``,
    points on the four box sides at the local spacing, optionally points along the curves;
