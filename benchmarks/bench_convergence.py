@@ -1,8 +1,8 @@
 """Benchmark: how the inner solves stop (issue 18), per model and seed.
 
 For each run of ``mesh_model`` (seeds of ``InitialMeshOptions.seed``): the solves that
-stopped on convergence (``SolveRecord.stopped_by`` "energy" or "tolerances", not
-"budget") out of all; the run's optimiser steps (one energy evaluation each) against the
+stopped on convergence (``SolveRecord.converged``: stopped by "energy" or "tolerances",
+not "budget", and successful) out of all; the run's optimiser steps (one energy evaluation each) against the
 old budget of 200 steps per solve; and the trimmed mesh's q min, q mean, f1, smallest
 di/scl and largest curve distance (``quality_report`` against the velocity size field).
 ``--solves`` also prints each solve's stage, round, steps, how it stopped, and f3 at its
@@ -57,11 +57,11 @@ OLD_BUDGET = 200  # steps per solve before issue 18
 
 
 def solves(res) -> list[dict]:
-    """Each solve of a ``MeshResult``: stage, round, steps, stopped_by, f3 at start and end."""
+    """Each solve of a ``MeshResult``: stage, round, steps, stopped_by, converged, f3 at start and end."""
     out = []
     for r in res.records:
         v = r.values[np.isfinite(r.values[:, 0])]
-        out.append({"stage": r.stage, "round": r.round, "steps": r.steps, "stopped_by": r.stopped_by,
+        out.append({"stage": r.stage, "round": r.round, "steps": r.steps, "stopped_by": r.stopped_by, "converged": r.converged,
                     "f3_start": float(v[0, 3]) if len(v) else np.nan, "f3_end": float(v[-1, 3]) if len(v) else np.nan,
                     "q_min": r.q_min, "reverted": r.reverted})
     return out
@@ -89,7 +89,7 @@ def run_one(name: str, seed: int, options=None, verbose: bool = False) -> dict:
             print(f"  {name} seed {seed} {x['stage']:6s} r{x['round']} steps {x['steps']:3d} {x['stopped_by']:10s} "
                   f"f3 {x['f3_start']:.3e} -> {x['f3_end']:.3e} q_min {x['q_min']:.3f}{' reverted' if x['reverted'] else ''}",
                   flush=True)
-    conv = sum(x["stopped_by"] in ("energy", "tolerances") for x in s)
+    conv = sum(x["converged"] for x in s)
     return {"model": name, "seed": seed, "converged": conv, "solves": len(s),
             "steps": sum(x["steps"] for x in s), "budget": OLD_BUDGET * len(s), "jump": round1_jump(res),
             "q_min": rep["q"]["min"], "q_mean": rep["q"]["mean"], "f1": rep["f1"], "di_min": rep["di_over_scl"]["min"],

@@ -77,7 +77,7 @@ def run(models=MODELS) -> list[dict]:
         ours = dict(_score(res.mesh, ex, field), tool="meshopt_jax", model=name,
                     seconds=time.perf_counter() - t0, status=res.status,
                     evaluations=sum(h.evaluations for h in res.records),
-                    converged=f"{sum(h.stopped_by in ('energy', 'tolerances') for h in res.records)} / {len(res.records)}")
+                    converged=f"{sum(h.converged for h in res.records)} / {len(res.records)}")
         t0 = time.perf_counter()
         mesh, _, version = gmsh_mesh(ex, field)
         peer = dict(_score(mesh, ex, field), tool=f"Gmsh {version}", model=name,

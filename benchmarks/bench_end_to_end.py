@@ -75,7 +75,7 @@ def worker_meshopt(scaleref: float, cache: str | None = None) -> dict:
     solve_s = sum(h.wall_s for h in res.records)
     out = {"tool": "meshopt_jax", "wall": wall, "solves_s": solve_s, "rss_before_mb": rss0, "maxrss_mb": maxrss_mb(),
            "import_s": t0 - t_import, "status": res.status, "evaluations": sum(h.evaluations for h in res.records),
-           "converged": sum(h.stopped_by in ("energy", "tolerances") for h in res.records), "solves": len(res.records),
+           "converged": sum(h.converged for h in res.records), "solves": len(res.records),
            "compilations": res.records[-1].compilations}
     out.update(_quality(res.mesh, ex, field))
     return out

@@ -21,6 +21,7 @@ from ._mesh import Mesh
 from ._options import Options
 from ._polygons import bucket_size
 from ._progress import reporter
+from ._seeding import SQRT3
 from ._solvers import SolverOptions, check_solver_size
 from ._state import frozen_array
 
@@ -219,5 +220,5 @@ class Problem:
         half as many again (a bucket that must grow means a second compilation; the
         polish's collapses and flips change the count by a few per cent): one compiled
         solve serves every polish round."""
-        est = sum(c.length / (np.sqrt(3.0) * float(self.size.sample(c.points).min())) for c in self.curves)
+        est = sum(c.length / (SQRT3 * float(self.size.sample(c.points).min())) for c in self.curves)
         return bucket_size(int(1.5 * est) + 1, 64) if self.curves else 64

@@ -129,8 +129,9 @@ def _loop_body(solver, fn, args, window: int, ftol):
         # (273 steps a run instead of 411, its quality table unchanged; stopped as
         # converged, 227).
         f_then = trace[jnp.maximum(k - window, 0)]
-        flat = (ftol > 0) & (k >= window) & (f_now < f_then) & (f_then - f_now <= ftol * jnp.abs(f_now))
-        stuck = (ftol > 0) & (k >= 2 * window) & (f_now == trace[jnp.maximum(k - 2 * window, 0)])
+        tested = ftol > 0  # ftol = 0: only the budget and optimistix's tolerances stop it
+        flat = tested & (k >= window) & (f_now < f_then) & (f_then - f_now <= ftol * jnp.abs(f_now))
+        stuck = tested & (k >= 2 * window) & (f_now == trace[jnp.maximum(k - 2 * window, 0)])
         failed = result != optx.RESULTS.successful
         stop = jnp.where(failed, _ERROR,
                          jnp.where(terminate | stuck, _TOLERANCES, jnp.where(flat, _ENERGY, _RUNNING)))
