@@ -66,8 +66,8 @@ def main(argv=None) -> dict[str, str]:
     def initial():
         from benchmarks import bench_initial
 
-        warm = bench_initial.warm_up()
-        return {bench_initial.TITLE: bench_initial.table(bench_initial.run(sizes), warm)}
+        cold, warm = bench_initial.cold_compile(), bench_initial.warm_up()
+        return {bench_initial.TITLE: bench_initial.table(bench_initial.run(sizes), warm, cold)}
 
     def crossings():
         from benchmarks import bench_crossings

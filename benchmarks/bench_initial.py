@@ -12,6 +12,10 @@ Writes the table into the "## Initial mesh" section of benchmarks/RESULTS.md.
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -55,6 +59,27 @@ def scaleref_for(ex, target):
     return float(s)
 
 
+_COLD = """
+import time
+from meshopt_jax import examples
+from meshopt_jax._initial import initial_mesh
+ex = examples.load("model2")
+t0 = time.perf_counter()
+initial_mesh(ex.model, ex.curves, scaleref=ex.scaleref)
+print(time.perf_counter() - t0)
+"""
+
+
+def cold_compile() -> float:
+    """Seconds of the main job's initial mesh (model2) in a fresh process on an empty
+    Numba cache (its own ``NUMBA_CACHE_DIR``): what the first run after an install pays
+    to compile the loops (`_bar_steps`, `_lawson`), the mesh itself included (~0.4 s)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        out = subprocess.run([sys.executable, "-c", _COLD], env=env, capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def warm_up() -> float:
     """Seconds to load (or, the first time after an install, compile) the compiled DistMesh
     steps (`_bar_steps`, Numba's on-disk cache), on a small mesh, so the timings leave it out."""
@@ -91,7 +116,7 @@ def run(targets):
     return rows
 
 
-def table(rows, warm: float) -> str:
+def table(rows, warm: float, cold: float) -> str:
     lines = [
         f"`python -m benchmarks.bench_initial`; {machine()}; SciPy {scipy.__version__}.",
         "",
@@ -99,7 +124,9 @@ def table(rows, warm: float) -> str:
         "`initial_mesh` end to end (host code: size field, count check, points, DistMesh steps, Delaunay, "
         "Mesh validation, Hilbert reordering); the DistMesh steps are Numba-compiled (`_bar_steps`), loaded "
         f"from Numba's cache or compiled once per install by a small warm-up mesh first ({warm:.1f} s in this "
-        "run, the first mesh's size field and Numba's threads included), then timed; q = 2 di/do; di/scl "
+        "run, the first mesh's size field and Numba's threads included), then timed. The first run after an "
+        f"install compiles them: the main job's initial mesh (model2) took {cold:.1f} s in a fresh process on an "
+        "empty Numba cache (`cold_compile`), the mesh itself included; q = 2 di/do; di/scl "
         "with scl at the centroid; f1 = sqrt(mean (di/scl - 1)^2); CPU: the process's CPU time, all "
         "threads (the KD-tree queries and the DistMesh steps use both cores), steadier than the wall time on a shared machine; "
         "defects: the share of vertices whose triangle count is not an equilateral mesh's (`_valence`; the "
@@ -127,11 +154,13 @@ def main():
     ap.add_argument("--targets", type=float, nargs="+", default=[1e4, 1e5, 1e6])
     ap.add_argument("--no-write", action="store_true", help="print only, leave RESULTS.md alone")
     args = ap.parse_args()
+    cold = cold_compile()
+    print(f"compiled loops on an empty cache: {cold:.2f} s", flush=True)
     warm = warm_up()
     print(f"compiled DistMesh steps loaded in {warm:.2f} s", flush=True)
     rows = run(args.targets)
     if not args.no_write:
-        write_section(TITLE, table(rows, warm))
+        write_section(TITLE, table(rows, warm, cold))
         print(f"wrote the '## {TITLE}' section of benchmarks/RESULTS.md")
 
 
