@@ -71,6 +71,8 @@ def _cmd_run(args) -> int:
         result = meshopt_jax.mesh_model(problem.model, problem.curves, size=problem.size, options=options,
                                         progress=display)
         display.close()
+        if _Interrupted.seen:  # raised where Python drops it (a gc callback): still nothing written
+            raise KeyboardInterrupt
         degenerate = _degenerate(result.mesh)
         if degenerate:  # never handed out, whatever the optimiser's status
             print(f"meshopt-jax: {degenerate}: nothing written", file=sys.stderr)

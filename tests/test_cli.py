@@ -380,6 +380,26 @@ def test_main_job_prints_a_few_lines_and_no_warnings(tmp_path):
     assert quiet.returncode == 0 and quiet.stderr == "" and "q.mean" in quiet.stdout
 
 
+def test_an_interrupt_that_a_callback_swallowed_still_exits_130_and_writes_nothing(tmp_path, monkeypatch, capsys):
+    # Ctrl-C during a gc callback (JAX's _xla_gc_callback) is printed and dropped by Python:
+    # the run goes on to its end, and must still write nothing
+    import meshopt_jax
+    from meshopt_jax import _cli
+
+    real = meshopt_jax.mesh_model
+
+    def swallowed(*args, **kwargs):
+        _cli._Interrupted.seen = True  # what the handler records before its raise is dropped
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(meshopt_jax, "mesh_model", swallowed)
+    monkeypatch.setenv("MESHOPT_JAX_CACHE", "")
+    argv = ["run", "model2", "--scaleref", "84", "--max-steps", "20", "-o", str(tmp_path / "m.msh")]
+    assert _cli.main(argv) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "meshopt-jax: interrupted"
+    assert not (tmp_path / "m.msh").exists()
+
+
 def test_ctrl_c_exits_130_without_a_traceback(tmp_path):
     import signal
     import time
