@@ -1,4 +1,5 @@
-"""Solvers on the same jitted energy: optx.LBFGS, optx.BFGS, optax L-BFGS (zoom line search), SciPy L-BFGS-B.
+"""Solvers on the same jitted energy: ours (optx.LBFGS's method, `_compact_lbfgs`), optx.LBFGS, optx.BFGS,
+optax L-BFGS (zoom line search), SciPy L-BFGS-B.
 
 The problem is stage-1-like: f1 + 15 f2 on the initial mesh of each built-in model, in the
 optimiser's variables (metres / median scl, each free vertex's coordinates divided by its
@@ -30,6 +31,7 @@ import scipy.optimize  # noqa: E402
 
 from benchmarks._common import HERE, machine, write_section  # noqa: E402
 from meshopt_jax import _geometry as geometry, examples  # noqa: E402
+from meshopt_jax._compact_lbfgs import CompactLBFGS  # noqa: E402
 from meshopt_jax._energies import rms  # noqa: E402
 from meshopt_jax._initial import initial_mesh  # noqa: E402
 from meshopt_jax._options import InitialMeshOptions  # noqa: E402
@@ -142,7 +144,10 @@ def _solve_all(model, scaleref, max_steps, bfgs):
     """Every solver on one model's problem: a list of result dicts (host driver)."""
     y0, energy, minq, mesh = problem(model, scaleref)
     n_var = int(y0.size)
-    solvers = [("optx.LBFGS (default)", lambda: run_optx(optx.LBFGS(rtol=RTOL, atol=ATOL, history_length=10), energy, y0, max_steps))]
+    solvers = [
+        ("CompactLBFGS (default)", lambda: run_optx(CompactLBFGS(rtol=RTOL, atol=ATOL, history_length=10), energy, y0, max_steps)),
+        ("optx.LBFGS", lambda: run_optx(optx.LBFGS(rtol=RTOL, atol=ATOL, history_length=10), energy, y0, max_steps)),
+    ]
     if bfgs and n_var <= 16_000:
         solvers.append(("optx.BFGS", lambda: run_optx(optx.BFGS(rtol=RTOL, atol=ATOL), energy, y0, max_steps)))
     solvers += [
@@ -186,8 +191,10 @@ def step_overhead(n_var: int, steps: int = 60) -> dict[str, float]:
     runs compiled, SciPy on the host with one device round trip per evaluation.
     """
     rng = np.random.default_rng(0)
-    w = jnp.asarray(rng.uniform(0.5, 1.5, n_var))
-    y0 = jnp.asarray(rng.normal(size=n_var))
+    # (vertices, 2), the optimiser's own shape: a history of (m, n, 2) buffers is what the
+    # solvers carry (optimistix's copied on every step there; flat it did not)
+    w = jnp.asarray(rng.uniform(0.5, 1.5, (n_var // 2, 2)))
+    y0 = jnp.asarray(rng.normal(size=(n_var // 2, 2)))
 
     def energy(y, args=None):
         return jnp.sum(w * (y - 1.0) ** 4)
@@ -198,29 +205,32 @@ def step_overhead(n_var: int, steps: int = 60) -> dict[str, float]:
     for _ in range(10):
         jax.block_until_ready(vg(y0))
     per_eval = (time.perf_counter() - t0) / 10
-    solver = optx.LBFGS(rtol=0.0, atol=0.0, history_length=10)
+    per_step = {}
+    for name, solver in (("ours", CompactLBFGS(rtol=0.0, atol=0.0, history_length=10)),
+                         ("optx", optx.LBFGS(rtol=0.0, atol=0.0, history_length=10))):
 
-    @eqx.filter_jit
-    def go(y0):
-        sol = optx.minimise(energy, solver, y0, None, max_steps=steps, throw=False)
-        return sol.value, sol.stats["num_steps"]
+        @eqx.filter_jit
+        def go(y0, solver=solver):
+            sol = optx.minimise(energy, solver, y0, None, max_steps=steps, throw=False)
+            return sol.value, sol.stats["num_steps"]
 
-    jax.block_until_ready(go(y0))
-    t0 = time.perf_counter()
-    _, k = jax.block_until_ready(go(y0))
-    optx_ms = 1e3 * ((time.perf_counter() - t0) / int(k) - per_eval)
+        jax.block_until_ready(go(y0))
+        t0 = time.perf_counter()
+        _, k = jax.block_until_ready(go(y0))
+        per_step[name] = 1e3 * ((time.perf_counter() - t0) / int(k) - per_eval)
     count = [0]
 
     def fun(v):
         count[0] += 1
-        f, g = vg(jnp.asarray(v))
-        return float(f), np.asarray(g)
+        f, g = vg(jnp.asarray(v.reshape(y0.shape)))
+        return float(f), np.asarray(g).ravel()
 
     t0 = time.perf_counter()
-    scipy.optimize.minimize(fun, np.asarray(y0), jac=True, method="L-BFGS-B",
+    scipy.optimize.minimize(fun, np.asarray(y0).ravel(), jac=True, method="L-BFGS-B",
                             options={"maxiter": steps, "maxcor": 10, "ftol": 0.0, "gtol": 0.0})
     scipy_ms = 1e3 * ((time.perf_counter() - t0) / count[0] - per_eval)
-    return {"variables": n_var, "energy_ms": 1e3 * per_eval, "optx_ms": optx_ms, "scipy_ms": scipy_ms}
+    return {"variables": n_var, "energy_ms": 1e3 * per_eval, "ours_ms": per_step["ours"], "optx_ms": per_step["optx"],
+            "scipy_ms": scipy_ms}
 
 
 def run(models=("model1", "model2", "zigzag_smooth"), scaleref: float | None = None, max_steps: int = 400,
@@ -271,9 +281,10 @@ def run(models=("model1", "model2", "zigzag_smooth"), scaleref: float | None = N
         body += (
             "\n\nCost of a solver step outside the energy (its bookkeeping; a separable quartic energy whose "
             "own value-and-grad time is subtracted), history 10:\n\n"
-            "| variables | energy value and grad (ms) | optx.LBFGS (ms per step) | SciPy L-BFGS-B (ms per evaluation) |\n"
-            "|---:|---:|---:|---:|\n"
-            + "\n".join(f"| {o['variables']:,} | {o['energy_ms']:.1f} | {o['optx_ms']:.1f} | {o['scipy_ms']:.1f} |" for o in ov)
+            "| variables | energy value and grad (ms) | CompactLBFGS (ms per step) | optx.LBFGS (ms per step) | SciPy L-BFGS-B (ms per evaluation) |\n"
+            "|---:|---:|---:|---:|---:|\n"
+            + "\n".join(f"| {o['variables']:,} | {o['energy_ms']:.1f} | {o['ours_ms']:.1f} | {o['optx_ms']:.1f} | {o['scipy_ms']:.1f} |"
+                         for o in ov)
         )
     body += "\n\nTarget: the default solver needs no more function evaluations than SciPy's L-BFGS-B to reach the same energy."
     if plot:

@@ -18,6 +18,7 @@ import numpy as np
 import optimistix as optx
 
 from . import _solve_store as solve_store
+from ._compact_lbfgs import CompactLBFGS
 from ._errors import MeshoptError
 
 __all__ = ["SolverOptions", "make_solver", "solve", "SolveOutcome", "BFGS_MAX_VARIABLES", "clear_caches"]
@@ -53,9 +54,10 @@ class SolverOptions:
 
 
 def make_solver(options: SolverOptions) -> optx.AbstractMinimiser:
+    """optimistix's BFGS, or our L-BFGS: optimistix's method with a faster step (`_compact_lbfgs`)."""
     if options.name == "bfgs":
         return optx.BFGS(rtol=options.rtol, atol=options.atol)
-    return optx.LBFGS(rtol=options.rtol, atol=options.atol, history_length=options.history_length)
+    return CompactLBFGS(rtol=options.rtol, atol=options.atol, history_length=options.history_length)
 
 
 def check_solver_size(options: SolverOptions, n_variables: int) -> None:

@@ -369,8 +369,10 @@ def test_a_polish_round_that_ends_worse_is_undone(monkeypatch):
         return Mesh(p, tri), out[1] + n
 
     monkeypatch.setattr(flips, "flip_edges", spoiling)
-    # a budget the solves converge within: an unconverged first solve leaves room below it
-    res = optimize(start, model, curves, size=size, options=Options(keep_meshes=True).replace(max_steps=2000))
+    # a budget and an energy test the solves converge within: an unconverged first solve
+    # leaves room below it (at the polish's 1e-3 the first stopped 0.5 % above where it
+    # goes on to, and the spoiled second one went below it)
+    res = optimize(start, model, curves, size=size, options=Options(keep_meshes=True).replace(max_steps=2000, polish_ftol=1e-7))
     snaps = [h for h in res.records if h.stage == "snap"]
     assert calls["polish"] == 1 and len(snaps) == 2
     assert snaps[1].reverted and not snaps[0].reverted
