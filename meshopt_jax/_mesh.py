@@ -85,6 +85,11 @@ def vertex_triangles(
     return start, order // 3
 
 
+# From this many triangles the areas and q come from `_triangle_measures` (imported then:
+# it loads Numba); 1.4e6 triangles' q take 0.12 s there against 0.45 s in NumPy.
+_COMPILED_MIN = 20_000
+
+
 def _corner_coordinates(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, ...]:
     """(x0, x1, x2, z0, z1, z2), each (m,): 1-D gathers, about 4x faster than points[triangles]."""
     x, z = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
@@ -97,8 +102,13 @@ def signed_areas_host(
 ) -> Float[np.ndarray, " m"]:
     """Signed triangle areas on the host (eq. 5-2 without the absolute value).
 
-    Positive for counter-clockwise corners in the (x, z) frame.
+    Positive for counter-clockwise corners in the (x, z) frame. Large arrays go to the
+    compiled loop, which gives the same doubles (`_triangle_measures`).
     """
+    if len(triangles) >= _COMPILED_MIN:
+        from ._triangle_measures import signed_areas
+
+        return signed_areas(points, triangles)
     x0, x1, x2, z0, z1, z2 = _corner_coordinates(np.asarray(points), np.asarray(triangles))
     return 0.5 * ((x1 - x0) * (z2 - z0) - (z1 - z0) * (x2 - x0))
 
@@ -108,8 +118,13 @@ def radius_ratios_host(
 ) -> Float[np.ndarray, " m"]:
     """Radius ratio q = 16 s |s| / (P h21 h32 h13) on the host (eqs. 5-3, 5-7, 5-8).
 
-    Negative for an inverted triangle, like ``geometry.radius_ratio``.
+    Negative for an inverted triangle, like ``geometry.radius_ratio``. Large arrays go to
+    the compiled loop, which gives the same doubles (`_triangle_measures`).
     """
+    if len(triangles) >= _COMPILED_MIN:
+        from ._triangle_measures import radius_ratios
+
+        return radius_ratios(points, triangles)
     x0, x1, x2, z0, z1, z2 = _corner_coordinates(np.asarray(points), np.asarray(triangles))
     s = 0.5 * ((x1 - x0) * (z2 - z0) - (z1 - z0) * (x2 - x0))
     h1, h2, h3 = np.hypot(x1 - x0, z1 - z0), np.hypot(x2 - x1, z2 - z1), np.hypot(x0 - x2, z0 - z2)

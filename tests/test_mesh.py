@@ -116,6 +116,27 @@ def test_host_radius_ratio_matches_the_jax_one(random_mesh):
     assert (radius_ratios_host(mesh.points, flipped) < 0).all()
 
 
+def test_compiled_areas_and_ratios_give_the_numpy_doubles(monkeypatch):
+    """Large arrays go to `_triangle_measures`: the same doubles as the NumPy expressions,
+    inverted and degenerate triangles included (the JAX check above covers the formula)."""
+    from meshopt_jax import _mesh
+    from meshopt_jax._triangle_measures import radius_ratios, signed_areas
+
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0.0, 1e3, (400, 2))
+    p[7] = p[3]  # a zero-length edge
+    tri = rng.integers(0, 400, (5000, 3)).astype(np.int32)
+    tri[0] = [3, 7, 11]
+    monkeypatch.setattr(_mesh, "_COMPILED_MIN", 10**9)  # NumPy at any size
+    q_np, s_np = _mesh.radius_ratios_host(p, tri), _mesh.signed_areas_host(p, tri)
+    assert (q_np < 0).any() and q_np[0] == 0.0
+    np.testing.assert_array_equal(radius_ratios(p, tri), q_np)
+    np.testing.assert_array_equal(signed_areas(p, tri), s_np)
+    monkeypatch.setattr(_mesh, "_COMPILED_MIN", 1)  # compiled at any size, through the host functions
+    np.testing.assert_array_equal(_mesh.radius_ratios_host(p, tri), q_np)
+    np.testing.assert_array_equal(_mesh.signed_areas_host(p, tri), s_np)
+
+
 # --------------------------------------------------------------------------- connectivity
 # Each cached table against a brute-force computation over all triangle pairs / vertices.
 
