@@ -32,6 +32,11 @@ __all__ = [
 # object; flips and collapses, which change a triangle array in a loop, call these on it.
 
 
+# From this many triangles the interior edges, areas and q come from `_triangle_measures` (imported then:
+# it loads Numba); 1.4e6 triangles' q take 0.12 s there against 0.45 s in NumPy.
+_COMPILED_MIN = 20_000
+
+
 def interior_edges(
     triangles: Int[np.ndarray, "m 3"],
 ) -> tuple[Int[np.ndarray, " e"], Int[np.ndarray, " e"], Int[np.ndarray, " e"], Int[np.ndarray, " e"]]:
@@ -45,6 +50,10 @@ def interior_edges(
     if len(triangles) == 0:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty, empty, empty
+    if len(triangles) >= _COMPILED_MIN:
+        from ._triangle_measures import interior_edges as compiled
+
+        return compiled(triangles)  # the same pairs in the same order (tested)
     a = triangles.reshape(-1)
     b = np.roll(triangles, -1, axis=1).reshape(-1)
     key = np.minimum(a, b).astype(np.int64) * (int(triangles.max()) + 1) + np.maximum(a, b)
@@ -83,11 +92,6 @@ def vertex_triangles(
     order = np.argsort(flat, kind="stable")
     start = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n))])
     return start, order // 3
-
-
-# From this many triangles the areas and q come from `_triangle_measures` (imported then:
-# it loads Numba); 1.4e6 triangles' q take 0.12 s there against 0.45 s in NumPy.
-_COMPILED_MIN = 20_000
 
 
 def _corner_coordinates(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, ...]:

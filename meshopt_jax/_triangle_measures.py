@@ -1,10 +1,13 @@
-"""Signed areas and radius ratios of large triangle arrays, compiled for the host (Numba).
+"""Signed areas, radius ratios and interior edges of large triangle arrays, compiled for
+the host (Numba).
 
 The same expressions as `_mesh.signed_areas_host` and `_mesh.radius_ratios_host`, in the
 same order of operations, so the same doubles (tested); one pass over the triangles
 instead of NumPy's dozen temporaries. At 1e6 triangles the host stages ask for q 270
 times and for the areas 241 times (a cProfile of model2's end-to-end run: 5.2 s and
-1.5 s in NumPy). `_mesh` keeps NumPy below 2e4 triangles: small runs never compile these.
+1.5 s in NumPy). `_mesh` keeps NumPy below 2e4 triangles: small runs never compile these. The interior
+edges come in `_mesh.interior_edges`'s order (a stable sort of the directed edges by
+(min, max) vertex), by two counting sorts instead of NumPy's argsort of 3m keys.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import numba
 import numpy as np
 from jaxtyping import Float, Int
 
-__all__ = ["signed_areas", "radius_ratios"]
+__all__ = ["signed_areas", "radius_ratios", "interior_edges"]
 
 
 @numba.njit(cache=True, parallel=True)
@@ -54,3 +57,47 @@ def signed_areas(points: Float[np.ndarray, "n 2"], triangles: Int[np.ndarray, "m
 def radius_ratios(points: Float[np.ndarray, "n 2"], triangles: Int[np.ndarray, "m 3"]) -> Float[np.ndarray, " m"]:
     """`_mesh.radius_ratios_host`, compiled (host)."""
     return _ratios(*_columns(points, triangles))
+
+
+@numba.njit(cache=True)
+def _edge_pairs(tri, n):  # pragma: no cover - compiled
+    """Directed edges 3 t + k stably sorted by (lo, hi) (a counting sort by hi, then a stable
+    one by lo), and each two neighbours in that order with the same (lo, hi)."""
+    e = 3 * len(tri)
+    lo = np.empty(e, np.int64)
+    hi = np.empty(e, np.int64)
+    for t in range(len(tri)):
+        for k in range(3):
+            a, b = tri[t, k], tri[t, (k + 1) % 3]
+            lo[3 * t + k], hi[3 * t + k] = min(a, b), max(a, b)
+    by_hi = np.empty(e, np.int64)
+    order = np.empty(e, np.int64)
+    for keys, src, dst in ((hi, np.arange(e), by_hi), (lo, by_hi, order)):
+        start = np.zeros(n + 1, np.int64)
+        for i in range(e):
+            start[keys[i] + 1] += 1
+        for v in range(n):
+            start[v + 1] += start[v]
+        for j in range(e):
+            i = src[j]
+            dst[start[keys[i]]] = i
+            start[keys[i]] += 1
+    count = 0
+    for j in range(e - 1):
+        if lo[order[j]] == lo[order[j + 1]] and hi[order[j]] == hi[order[j + 1]]:
+            count += 1
+    h1 = np.empty(count, np.int64)
+    h2 = np.empty(count, np.int64)
+    c = 0
+    for j in range(e - 1):
+        if lo[order[j]] == lo[order[j + 1]] and hi[order[j]] == hi[order[j + 1]]:
+            h1[c], h2[c] = order[j], order[j + 1]
+            c += 1
+    return h1, h2
+
+
+def interior_edges(triangles: Int[np.ndarray, "m 3"]):
+    """`_mesh.interior_edges`, compiled (host): the same ``(t1, k1, t2, k2)`` in the same order."""
+    tri = np.ascontiguousarray(triangles, dtype=np.int64)
+    h1, h2 = _edge_pairs(tri, int(tri.max()) + 1)
+    return h1 // 3, h1 % 3, h2 // 3, h2 % 3

@@ -137,6 +137,24 @@ def test_compiled_areas_and_ratios_give_the_numpy_doubles(monkeypatch):
     np.testing.assert_array_equal(_mesh.signed_areas_host(p, tri), s_np)
 
 
+def test_compiled_interior_edges_are_numpy_s_in_its_order(monkeypatch, random_mesh):
+    """The counting sorts give `interior_edges`'s pairs in its order, on a mesh and on
+    random triples, whose edges repeat two, three and more times (a pair per consecutive two)."""
+    from meshopt_jax import _mesh
+    from meshopt_jax._triangle_measures import interior_edges
+
+    rng = np.random.default_rng(4)
+    for tri in (np.asarray(random_mesh(300, seed=1).triangles), rng.integers(0, 40, (3000, 3)).astype(np.int32)):
+        monkeypatch.setattr(_mesh, "_COMPILED_MIN", 10**9)  # NumPy
+        expected = _mesh.interior_edges(tri)
+        monkeypatch.setattr(_mesh, "_COMPILED_MIN", 1)  # compiled, through the host function
+        through = _mesh.interior_edges(tri)
+        assert len(expected[0]) > 0
+        for got in (interior_edges(tri), through):
+            for a, b in zip(got, expected):
+                np.testing.assert_array_equal(a, b)
+
+
 # --------------------------------------------------------------------------- connectivity
 # Each cached table against a brute-force computation over all triangle pairs / vertices.
 
