@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from jaxtyping import Float
 
-from ._walker import LOC_EDGE, LOC_IN, LOC_OUT, LOC_VERTEX, OUTSIDE, SearchMesh, Walker, orient_edge, search_mesh
+from ._walker import LEFT, LOC_EDGE, LOC_IN, LOC_OUT, LOC_VERTEX, OUTSIDE, SearchMesh, Walker, orient_edge, search_mesh
 
 __all__ = ["locate", "locate_points"]
 
@@ -76,13 +76,26 @@ def locate(topo: SearchMesh, q: Float[np.ndarray, "q 2"]) -> tuple[np.ndarray, n
         todo = todo[~hit]
     if len(todo):
         # Misses (outside, or in slivers far from their centroid, e.g. along a convex
-        # hull): walk from the nearest centroid to the point; the walk clips at the boundary.
+        # hull): walk from the nearest centroid to the point. A walk that leaves the mesh
+        # stops there (its point is strictly outside the boundary edge it crossed: one on
+        # that edge ends in the triangle); only where the boundary's parity puts the point
+        # back inside (a concave boundary) is it walked again, following its segment back
+        # in, which tests every boundary edge a walker. On model2's 1e5 mesh the domain
+        # curve's 12,621 samples off the mesh took 1.5 s of its fit's 1.6 s that way.
         _, t0 = topo.tree.query(q[todo], k=1)
         t0 = np.asarray(t0).reshape(-1)
         start = topo.points[topo.tri[t0]].mean(axis=1)
-        walk = Walker(topo, start, q[todo])
+        walk = Walker(topo, start, q[todo], stop_outside=True)
         walk.run(t0, np.full(len(todo), LOC_IN), np.zeros(len(todo), dtype=np.int64))
         te = walk.t_end
+        left = np.flatnonzero(te == LEFT)
+        if len(left):
+            back = left[_inside_boundary(topo, q[todo[left]])]
+            te[left] = OUTSIDE
+            if len(back):
+                again = Walker(topo, start[back], q[todo[back]])
+                again.run(t0[back], np.full(len(back), LOC_IN), np.zeros(len(back), dtype=np.int64))
+                te[back] = again.t_end
         r = np.flatnonzero(te >= 0)
         ok, kind, k = _classify(topo, te[r], q[todo[r]])
         r, kind, k = r[ok], kind[ok], k[ok]

@@ -48,6 +48,7 @@ NODE_VERTEX, NODE_POINT, NODE_CROSSING = 0, 1, 2
 # Regions a curve piece can be in, besides a triangle index >= 0.
 OUTSIDE = -1
 ON_EDGE = -2
+LEFT = -4  # t_end of a walker that left the mesh and was stopped there (stop_outside)
 BEYOND = -3  # before the start / after the end of an open curve
 _UNSET = -9
 
@@ -185,8 +186,12 @@ class Walker:
     changes and ``t_start`` / ``t_end`` each segment's first and last region.
     """
 
-    def __init__(self, topo: SearchMesh, A, B):
+    def __init__(self, topo: SearchMesh, A, B, stop_outside: bool = False):
+        """``stop_outside``: a walker that leaves the mesh ends there (``t_end`` LEFT)
+        instead of looking for where its segment comes back in (`reenter`, which tests
+        every boundary edge: point location uses the boundary's parity instead)."""
         self.topo = topo
+        self.stop_outside = stop_outside
         self.A, self.B = A, B
         self.d = B - A
         n = len(A)
@@ -390,6 +395,8 @@ class Walker:
             for ci in np.flatnonzero(self.state == _EDGE_RUN):
                 self.edge_run(ci)
             c = np.flatnonzero(self.state == _OUT)
-            if len(c):
+            if len(c) and self.stop_outside:
+                self.state[c], self.t_end[c] = _DONE, LEFT
+            elif len(c):
                 self.reenter(c)
 

@@ -234,6 +234,42 @@ def test_locate_points_and_neighbours(random_mesh):
     assert (nbr < 0).sum() == len(mesh.boundary_edges())
 
 
+def test_a_point_across_a_gap_of_a_concave_mesh_is_located():
+    """A U-shaped mesh: a fine left arm, a right arm of two large triangles, joined below.
+    A point in the right arm near the gap is nearer to 48 centroids of the left arm than
+    to its own triangle's, so it is walked to from the left: the walk leaves the mesh
+    across the gap, and, the boundary's parity putting the point inside, is walked again
+    into the right arm. Points in the gap and outside stay off the mesh."""
+    from scipy.spatial import Delaunay
+
+    gx, gz = np.meshgrid(np.linspace(0.0, 1.0, 6), np.linspace(0.0, 10.0, 41))
+    left = np.column_stack([gx.ravel(), gz.ravel()])
+    right = np.array([[2.0, 0.0], [12.0, 0.0], [12.0, 10.0], [2.0, 10.0]])
+    bar = np.array([[0.0, -1.0], [12.0, -1.0]])
+    pts = np.vstack([left, right, bar])
+    tri = Delaunay(left).simplices.tolist()
+    r0 = len(left)
+    tri += [[r0, r0 + 1, r0 + 2], [r0, r0 + 2, r0 + 3]]  # the right arm
+    b0, b1 = len(left) + 4, len(left) + 5
+    bottom = [i for i in range(len(left)) if left[i, 1] == 0.0]  # x = 0 ... 1 along z = 0
+    for i, j in zip(bottom[:-1], bottom[1:]):
+        tri.append([i, j, b0])  # fans under the left arm
+    tri += [[bottom[-1], r0, b0], [r0, b1, b0], [r0, r0 + 1, b1]]
+    mesh = Mesh(pts, np.array(tri), orient=True)
+    q = np.array([[2.05, 5.0], [2.3, 8.0], [1.5, 5.0], [0.5, 5.0], [13.0, 5.0], [6.0, -0.5]])
+    t, kind, _ = locate_points(mesh, q)
+    assert (t[[2, 4]] == -1).all()  # the gap, and right of the mesh
+    c = mesh.points[mesh.triangles]
+    for qq, tt in zip(q, t):
+        if tt < 0:
+            continue
+        e1, e2, r = c[tt, 1] - c[tt, 0], c[tt, 2] - c[tt, 0], qq - c[tt, 0]
+        det = e1[0] * e2[1] - e1[1] * e2[0]
+        l1, l2 = (r[0] * e2[1] - r[1] * e2[0]) / det, (e1[0] * r[1] - e1[1] * r[0]) / det
+        assert l1 >= 0 and l2 >= 0 and l1 + l2 <= 1
+    assert (t[[0, 1, 3, 5]] >= 0).all()
+
+
 _MESHES = {s: _random_delaunay(120, s) for s in range(3)}
 
 
