@@ -27,12 +27,14 @@ means over the runs; quality is deterministic):
 | banded start, stage 2 skipped (skip_seeded), polish_ftol=1e-3 | 46 / 46 | 3705 | - | 0.761 | 0.9833 | 0.0652 | 0.656 | 0.039 |
 | the same, stage 1 at ftol=1e-3 | 46 / 46 | 3342 | - | 0.761 | 0.9833 | 0.0650 | 0.655 | 0.039 |
 | the same, the energy test over evaluations | 46 / 46 | 2681 | - | 0.759 | 0.9833 | 0.0648 | 0.656 | 0.039 |
-| today's defaults: the same, the initial mesh's bars in float64 (compiled steps) | 46 / 46 | 2786 | - | 0.760 | 0.9832 | 0.0654 | 0.658 | 0.039 |
+| the same, the initial mesh's bars in float64 (compiled steps) | 46 / 46 | 2786 | - | 0.760 | 0.9832 | 0.0654 | 0.658 | 0.039 |
+| today's defaults: the same, the compact L-BFGS (`_compact_lbfgs`: optimistix's steps up to rounding) | 46 / 46 | 2761 | - | 0.760 | 0.9832 | 0.0654 | 0.658 | 0.039 |
 
-The last four rows are later sessions' (all rows above them on the dithered start): every
-solve now stops on its test, at 0.26 of the first row's steps (176-181 a run on model2,
-121-306 on zigzag_smooth, 239-310 on model1; a start that differs in its last digits ends
-elsewhere, by up to 0.005 in each mean); before the float64 bars 172-205, 100-253 and
+The last five rows are later sessions' (all rows above them on the dithered start): every
+solve now stops on its test, at 0.26 of the first row's steps (176-196 a run on model2,
+121-275 on zigzag_smooth, 239-323 on model1; a start or a step that differs in its last
+digits ends elsewhere, by up to 0.005 in each mean); before the compact L-BFGS 176-181,
+121-306 and 239-310; before the float64 bars 172-205, 100-253 and
 226-348; with the test counted in accepted steps:
 183-209, 255-400, 250-377; stage 1 at 1e-4 too: 221-243, 268-397, 337-408).
 

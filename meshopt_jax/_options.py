@@ -94,7 +94,7 @@ class EnergyOptions:
 
 @dataclasses.dataclass(frozen=True)
 class SolveOptions:
-    """One inner minimisation (optimistix L-BFGS or dense BFGS).
+    """One inner minimisation (L-BFGS: optimistix's method, `_compact_lbfgs`; or dense BFGS).
 
     Attributes:
         solver: "lbfgs" or "bfgs" (dense; refused above ``BFGS_MAX_VARIABLES``).
