@@ -15,15 +15,16 @@ Two things differ, both for speed at the mesh's size:
   diagonal (oldest first), instead of the two-loop recursion (their Algorithm 4.1):
   two (m x n) matrix-vector products instead of 2m dependent passes, the (m x m)
   matrices kept up to date with one more at each update;
-* the step has no branch around the history: optimistix's accepted/rejected cond, with
-  its operator's closure holding the history a second time, copies the history buffers
-  every step (a cond in a cond copies: 11 ms a step for one (10, 1e6) buffer against 1 ms
-  in place). Here the newest slot is written either way (with its old pair where the
-  new one is refused), and only the gradient and the product sit in conds, which read
-  the history and write nothing of it.
+* the history is carried once, flat and written in place. optimistix's accepted-step
+  cond holds it twice (in the state and in its operator's closure), and a cond in a cond
+  copies its operands (11 ms a step for one (10, 1e6) buffer against 1 ms in place);
+  its (m, n, 2) buffers, reshaped for the products, made XLA compute each update twice,
+  from copies. Here a refused pair goes to a spare row (no cond around the history), the
+  product is taken every step and selected, and only the gradient sits in a cond.
 
-At 1e6 variables, history 10, the step outside the energy costs optimistix.LBFGS 41.6 ms
-on 2 cores; `benchmarks.bench_solvers` measures both side by side.
+At 1e6 variables in the optimiser's (vertices, 2) arrays, history 10, the step outside
+the energy costs 30.7 ms here against optimistix.LBFGS's 53.2 ms on 2 cores
+(`benchmarks.bench_solvers`, which measures both side by side).
 """
 
 from __future__ import annotations
@@ -70,11 +71,12 @@ class _State(eqx.Module):
 
 
 def _dot(a: PyTree, b: PyTree) -> Scalar:
-    return sum(jnp.vdot(x, z, precision=jax.lax.Precision.HIGHEST) for x, z in zip(jtu.tree_leaves(a), jtu.tree_leaves(b)))
+    pairs = zip(jtu.tree_leaves(a), jtu.tree_leaves(b))
+    return sum(jnp.vdot(x, z, precision=jax.lax.Precision.HIGHEST) for x, z in pairs)
 
 
 def _rows_dot(history: PyTree, v: PyTree) -> Float[Array, " m"]:
-    """``(h_i . v)_i`` over the m rows of a history (one matrix-vector product a leaf)."""
+    """``(h_i . v)_i`` over the rows of a history (one matrix-vector product a leaf)."""
     return sum(jnp.dot(h, x.reshape(-1), precision=jax.lax.Precision.HIGHEST)
                for h, x in zip(jtu.tree_leaves(history), jtu.tree_leaves(v)))
 
@@ -86,7 +88,7 @@ def _push(h: _History, s: PyTree, y: PyTree, ok: Bool[Array, ""]) -> _History:
     k = jnp.where(ok, h.count % m, m)
     # Flat buffers: a (m + 1, n, 2) buffer reshaped for the products made XLA compute the
     # update twice, once a layout, each from a copy of the buffer (four 80 MB copies a
-    # step at 1e6 variables: 75 ms a step against 20 ms).
+    # step at 1e6 variables: 75 ms a step against 32 ms).
     put = lambda buf, x: jax.lax.dynamic_update_index_in_dim(buf, x.reshape(-1).astype(buf.dtype), k, 0)
     s_hist, y_hist = jtu.tree_map(put, h.s, s), jtu.tree_map(put, h.y, y)
     sy_col, yy_col = _rows_dot(s_hist, y)[:m], _rows_dot(y_hist, y)[:m]
@@ -148,11 +150,11 @@ class CompactLBFGS(optx.AbstractMinimiser):
         )
 
     def step(self, fn, y, args, options, state: _State, tags):
-        pick = lambda new, old: jtu.tree_map(lambda a, b: jnp.where(accept, a, b), new, old)
         f_eval, lin_fn, aux_eval = jax.linearize(lambda z: fn(z, args), state.y_eval, has_aux=True)
         y_diff = jtu.tree_map(lambda a, b: a - b, state.y_eval, y)
         predicted = _dot(state.grad, y_diff)
         accept = state.first_step | ((f_eval - state.f <= _SLOPE * predicted) & (predicted <= 0))
+        pick = lambda new, old: jtu.tree_map(lambda a, b: jnp.where(accept, a, b), new, old)
         step_size = jnp.where(accept, 1.0, _DECREASE * state.step_size)
         grad = jax.lax.cond(accept, lambda: jax.linear_transpose(lin_fn, state.y_eval)(jnp.ones((), f_eval.dtype))[0],
                             lambda: state.grad)
@@ -169,9 +171,13 @@ class CompactLBFGS(optx.AbstractMinimiser):
             y_eval=jtu.tree_map(lambda a, d: a - step_size * d, y_new, newton),
             step_size=step_size, f=jnp.where(accept, f_eval, state.f), grad=grad, newton=newton,
             aux=pick(aux_eval, state.aux), history=history, terminate=accept & ~state.first_step & small,
-            result=optx.RESULTS.successful, num_accepted_steps=state.num_accepted_steps + accept.astype(state.num_accepted_steps.dtype),
+            result=optx.RESULTS.successful,
+            num_accepted_steps=state.num_accepted_steps + accept.astype(state.num_accepted_steps.dtype),
         )
-        return y_new, new, state.aux
+        # optimistix hands back the aux of the point accepted before this step (this one's
+        # on the first step); the solve loop reads ``state.aux`` instead
+        prev_aux = jtu.tree_map(lambda a, b: jnp.where(state.first_step, a, b), new.aux, state.aux)
+        return y_new, new, prev_aux
 
     def terminate(self, fn, y, args, options, state: _State, tags):
         return state.terminate, state.result

@@ -1,6 +1,7 @@
 """Mesh: the one plain data type (points, triangles, fixed mask) everything reads and writes.
 
-Host code (NumPy) only, apart from the pytree registration that lets a Mesh pass through
+Host code (NumPy; from 2e4 triangles the edges, areas and q from the compiled loops of
+`_triangle_measures`), apart from the pytree registration that lets a Mesh pass through
 ``jax.jit``.
 """
 
@@ -32,8 +33,8 @@ __all__ = [
 # object; flips and collapses, which change a triangle array in a loop, call these on it.
 
 
-# From this many triangles the interior edges, areas and q come from `_triangle_measures` (imported then:
-# it loads Numba); 1.4e6 triangles' q take 0.12 s there against 0.45 s in NumPy.
+# From this many triangles the interior edges, areas and q come from `_triangle_measures`
+# (imported then: it loads Numba); 1.4e6 triangles' q take 0.12 s there, 0.45 s in NumPy.
 _COMPILED_MIN = 20_000
 
 

@@ -48,8 +48,8 @@ NODE_VERTEX, NODE_POINT, NODE_CROSSING = 0, 1, 2
 # Regions a curve piece can be in, besides a triangle index >= 0.
 OUTSIDE = -1
 ON_EDGE = -2
-LEFT = -4  # t_end of a walker that left the mesh and was stopped there (stop_outside)
 BEYOND = -3  # before the start / after the end of an open curve
+LEFT = -4  # t_end of a walker that left the mesh and was stopped there (stop_outside)
 _UNSET = -9
 
 # Walker states.

@@ -34,14 +34,15 @@ def test_the_compact_product_is_optimistix_s_two_loop_recursion(count):
     for j, (s, y) in enumerate(pairs):
         ours = _push(ours, jnp.asarray(s), jnp.asarray(y), jnp.array(True))
         s_buf[j % m], y_buf[j % m] = s, y
-    inner = np.where(np.sum(s_buf * y_buf, axis=(1, 2)) > 0, 1.0 / np.where(np.sum(s_buf * y_buf, axis=(1, 2)) > 0,
-                                                                           np.sum(s_buf * y_buf, axis=(1, 2)), 1.0), 0.0)
+    curvature = np.sum(s_buf * y_buf, axis=(1, 2))
+    inner = np.divide(1.0, curvature, out=np.zeros(m), where=curvature > 0)  # optimistix's 1 / (s . y), 0 if empty
     theirs = optx_lbfgs._LBFGSInverseHessianUpdateState(
         index_start=jnp.array(count), history_length=m, y_diff_history=jnp.asarray(s_buf),
         grad_diff_history=jnp.asarray(y_buf), inner_history=jnp.asarray(inner))
     v = jnp.asarray(rng.normal(size=shape))
     expected = optx_lbfgs._lbfgs_inverse_hessian_operator_fn(v, theirs)
-    np.testing.assert_allclose(_inverse_hessian_mv(v, ours), expected, rtol=1e-12, atol=1e-12 * float(jnp.abs(expected).max()))
+    scale = float(jnp.abs(expected).max())
+    np.testing.assert_allclose(_inverse_hessian_mv(v, ours), expected, rtol=1e-12, atol=1e-12 * scale)
     if count:
         s, y = pairs[-1]
         np.testing.assert_allclose(_inverse_hessian_mv(jnp.asarray(y), ours), s, rtol=1e-11, atol=1e-12)
