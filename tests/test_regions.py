@@ -110,3 +110,47 @@ def test_a_meshed_small_model_stays_in_its_domain():
     b = boundary_check(res.mesh, dom)
     assert res.status == "ok" and b["outside"] == 0 and b["single"] == 0, b
     assert b["single_at_corners"] == 1 and boundary_check(res.mesh, dom, sharp=50.0)["single"] == 1
+
+
+def _star(n=37, r0=300.0, r1=120.0):
+    """A non-convex closed polygon (a star of n tips), its first point repeated."""
+    a = np.linspace(0.0, 2 * np.pi, 2 * n + 1)
+    r = np.where(np.arange(2 * n + 1) % 2 == 0, r0, r1)
+    return np.c_[500.0 + r * np.cos(a), 400.0 + r * np.sin(a)]
+
+
+def test_compiled_point_in_polygon_gives_matplotlibs_answers():
+    """The banded compiled test against matplotlib's Path.contains_points on a star and a
+    staircase, with random points and points on the vertices, on edge midpoints and on
+    the vertices' heights (where the even-odd rule's ties lie)."""
+    from matplotlib.path import Path
+
+    from meshopt_jax._point_in_polygon import contains_points
+
+    rng = np.random.default_rng(3)
+    stairs = np.array([[0.0, 0.0], [400.0, 0.0], [400.0, 100.0], [300.0, 100.0], [300.0, 200.0],
+                       [200.0, 200.0], [200.0, 300.0], [0.0, 300.0]])
+    for loop in (_star(), stairs, stairs[::-1]):
+        lo, hi = loop.min(axis=0) - 20.0, loop.max(axis=0) + 20.0
+        level = np.c_[rng.uniform(lo[0], hi[0], len(loop)), loop[:, 1]]
+        q = np.vstack([rng.uniform(lo, hi, (50_000, 2)), loop, 0.5 * (loop + np.roll(loop, 1, axis=0)), level])
+        want = Path(loop).contains_points(q)
+        assert 0 < want.sum() < len(q)
+        np.testing.assert_array_equal(contains_points(loop, q), want)
+
+
+def test_inside_domain_of_a_large_mesh_is_matplotlibs_centroid_test():
+    """From 2e4 triangles the compiled centroid test: the same answers as matplotlib on
+    the centroids (NumPy's mean) of a Delaunay mesh of 3e4 points over the star."""
+    from matplotlib.path import Path
+
+    from meshopt_jax._mesh import _COMPILED_MIN
+
+    pts = np.random.default_rng(4).uniform([150.0, 50.0], [850.0, 750.0], (30_000, 2))
+    tri = Delaunay(pts).simplices
+    tri = np.where((signed_areas_host(pts, tri) < 0)[:, None], tri[:, [0, 2, 1]], tri)
+    mesh = Mesh(pts, tri)
+    assert mesh.n_triangles >= _COMPILED_MIN
+    loop = _star()
+    got = regions.inside_domain(mesh, Curve(loop[:-1], closed=True, name="star"))
+    np.testing.assert_array_equal(got, Path(loop).contains_points(pts[tri].mean(axis=1)))
