@@ -233,7 +233,13 @@ class Mesh:
         if same.any():
             t = int(np.flatnonzero(same)[0])
             raise MeshoptError(f"triangle {t} {tri[t].tolist()} repeats a vertex")
-        if len(tri):
+        if len(tri) >= _COMPILED_MIN:
+            from ._triangle_measures import any_repeated
+
+            check_repeats = any_repeated(tri, len(pts))  # the message below names them
+        else:
+            check_repeats = len(tri) > 0
+        if check_repeats:
             key = np.sort(tri, axis=1).astype(np.int64)
             # One int64 per triangle (exact while n^3 < 2^63, n < 2e6): sorting it is many
             # times faster than np.unique over rows, which the optimiser pays per Mesh.

@@ -7,7 +7,8 @@ instead of NumPy's dozen temporaries. At 1e6 triangles the host stages ask for q
 times and for the areas 241 times (a cProfile of model2's end-to-end run: 5.2 s and
 1.5 s in NumPy). `_mesh` keeps NumPy below 2e4 triangles: small runs never compile these. The interior
 edges come in `_mesh.interior_edges`'s order (a stable sort of the directed edges by
-(min, max) vertex), by two counting sorts instead of NumPy's argsort of 3m keys.
+(min, max) vertex), by two counting sorts instead of NumPy's argsort of 3m keys; the
+repeated-triangle check of every `Mesh` by one.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numba
 import numpy as np
 from jaxtyping import Float, Int
 
-__all__ = ["signed_areas", "radius_ratios", "interior_edges"]
+__all__ = ["signed_areas", "radius_ratios", "interior_edges", "any_repeated"]
 
 
 @numba.njit(cache=True, parallel=True)
@@ -101,3 +102,38 @@ def interior_edges(triangles: Int[np.ndarray, "m 3"]):
     tri = np.ascontiguousarray(triangles, dtype=np.int64)
     h1, h2 = _edge_pairs(tri, int(tri.max()) + 1)
     return h1 // 3, h1 % 3, h2 // 3, h2 % 3
+
+
+@numba.njit(cache=True)
+def _any_repeated(tri, n):  # pragma: no cover - compiled
+    """True where two triangles have the same three vertices: the triangles bucketed by
+    their smallest vertex (a counting sort), the other two compared within each bucket."""
+    m = len(tri)
+    a = np.empty(m, np.int64)
+    b = np.empty(m, np.int64)
+    c = np.empty(m, np.int64)
+    start = np.zeros(n + 1, np.int64)
+    for t in range(m):
+        x, y, z = tri[t, 0], tri[t, 1], tri[t, 2]
+        lo, hi = min(x, y, z), max(x, y, z)
+        a[t], b[t], c[t] = lo, x + y + z - lo - hi, hi
+        start[lo + 1] += 1
+    for v in range(n):
+        start[v + 1] += start[v]
+    fill = start[:-1].copy()
+    order = np.empty(m, np.int64)
+    for t in range(m):
+        order[fill[a[t]]] = t
+        fill[a[t]] += 1
+    for v in range(n):
+        for i in range(start[v], start[v + 1]):
+            for j in range(i + 1, start[v + 1]):
+                if b[order[i]] == b[order[j]] and c[order[i]] == c[order[j]]:
+                    return True
+    return False
+
+
+def any_repeated(triangles: Int[np.ndarray, "m 3"], n_points: int) -> bool:
+    """Whether two triangles have the same three vertices (host, compiled; `Mesh` checks it
+    at every construction: 1.4e6 triangles took 0.5 s by NumPy's sort of one key each)."""
+    return bool(_any_repeated(np.ascontiguousarray(triangles, dtype=np.int64), int(n_points)))

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from meshopt_jax import _energies as energies
+from meshopt_jax._errors import MeshoptError
 from meshopt_jax._mesh import Mesh, hilbert_index
 
 SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
@@ -153,6 +154,34 @@ def test_compiled_interior_edges_are_numpy_s_in_its_order(monkeypatch, random_me
         for got in (interior_edges(tri), through):
             for a, b in zip(got, expected):
                 np.testing.assert_array_equal(a, b)
+
+
+def test_compiled_repeated_triangle_check_against_a_set_of_vertex_triples(monkeypatch, random_mesh):
+    """`any_repeated` says whether two triangles share their three vertices, in any order,
+    as a set of sorted triples does; and a large Mesh refuses a repeat with the same
+    message as NumPy's check."""
+    from meshopt_jax import _mesh
+    from meshopt_jax._triangle_measures import any_repeated
+
+    rng = np.random.default_rng(6)
+    mesh = random_mesh(300, seed=2)
+    tri = np.asarray(mesh.triangles)
+    assert not any_repeated(tri, mesh.n_points)
+    for _ in range(20):
+        t = rng.integers(0, 60, (rng.integers(2, 80), 3))
+        t = t[(t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 0] != t[:, 2])]
+        brute = len({tuple(sorted(r)) for r in t.tolist()}) < len(t)
+        assert any_repeated(t, 60) == brute
+    twice = np.vstack([tri, tri[17][[2, 0, 1]]])
+    assert any_repeated(twice, mesh.n_points)
+    messages = []
+    for threshold in (10**9, 1):  # NumPy, then compiled
+        monkeypatch.setattr(_mesh, "_COMPILED_MIN", threshold)
+        with pytest.raises(MeshoptError, match="repeat the vertices") as err:
+            Mesh(mesh.points, twice)
+        messages.append(str(err.value))
+        Mesh(mesh.points, tri)
+    assert messages[0] == messages[1] and f"[17, {len(tri)}]" in messages[0]
 
 
 # --------------------------------------------------------------------------- connectivity
