@@ -10,7 +10,8 @@ follow="refine" the size is lowered on purpose where a curve needs it, which f1 
 error), the largest distance of any curve (as given) from the mesh edges in
 scl, the smallest di/scl, the assembled P1 time step, the vertices outside the domain curve
 and the boundary vertices with one triangle away from its corners under 100 degrees
-(`boundary_check`), and our status.
+(`boundary_check`), and our status. Zigzag and faulted are also meshed at
+tolerance 0.05 (``TIGHT``), issue 21's bound: their evaluations count every run the refit makes.
 
     python -m benchmarks.bench_curves [--models zigzag faulted ...] [--no-write]
 """
@@ -27,6 +28,9 @@ from benchmarks._common import fmt, machine, write_section
 
 TITLE = "Real curves against Gmsh"
 MODELS = ("zigzag", "faulted", "model2", "zigzag_smooth", "model1", "closing_layer")
+#: the models our default tolerance (0.1 scl) leaves farther than issue 21's 0.05 scl, also
+#: meshed at tolerance 0.05 (`CurveOptions.tolerance`, the refit meets it where it can)
+TIGHT = {"zigzag": 0.05, "faulted": 0.05}
 
 
 def closing_layer():
@@ -71,20 +75,29 @@ def run(models=MODELS) -> list[dict]:
     for name in models:
         ex = _load(name)
         field = mj.size_field(ex.model, scaleref=ex.scaleref)
-        mj.mesh_model(ex.model, ex.curves, scaleref=ex.scaleref)  # compiled once: timings without it
-        t0 = time.perf_counter()
-        res = mj.mesh_model(ex.model, ex.curves, scaleref=ex.scaleref)
-        ours = dict(_score(res.mesh, ex, field), tool="meshopt_jax", model=name,
-                    seconds=time.perf_counter() - t0, status=res.status,
-                    evaluations=sum(h.evaluations for h in res.records),
-                    converged=f"{sum(h.converged for h in res.records)} / {len(res.records)}")
+        ours = [_ours(ex, field, mj.Options(), "meshopt_jax")]
+        if name in TIGHT:
+            tight = mj.Options().replace(curves=mj.CurveOptions(tolerance=TIGHT[name]))
+            ours.append(_ours(ex, field, tight, f"meshopt_jax, tolerance {TIGHT[name]:g}"))
         t0 = time.perf_counter()
         mesh, _, version = gmsh_mesh(ex, field)
         peer = dict(_score(mesh, ex, field), tool=f"Gmsh {version}", model=name,
                     seconds=time.perf_counter() - t0, status="-")
-        rows += [ours, peer]
-        print(ours, "\n", peer, flush=True)
+        rows += [*ours, peer]
+        print(*ours, peer, sep="\n", flush=True)
     return rows
+
+
+def _ours(ex, field, options, tool: str) -> dict:
+    """One warm mesh_model (compiled by a first run) of ``ex``, scored."""
+    import meshopt_jax as mj
+
+    mj.mesh_model(ex.model, ex.curves, scaleref=ex.scaleref, options=options)  # compiled once: timings without it
+    t0 = time.perf_counter()
+    res = mj.mesh_model(ex.model, ex.curves, scaleref=ex.scaleref, options=options)
+    return dict(_score(res.mesh, ex, field), tool=tool, model=ex.name, seconds=time.perf_counter() - t0,
+                status=res.status, evaluations=sum(h.evaluations for h in res.records),
+                converged=f"{sum(h.converged for h in res.records)} / {len(res.records)}")
 
 
 def table(rows) -> str:

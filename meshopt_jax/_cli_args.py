@@ -198,7 +198,9 @@ def _add_option_args(run: argparse.ArgumentParser) -> None:
                      help=f"curve features below the element size: refine the size until the edges follow them, "
                      f"smooth the curves first (the thesis), or neither (default {d.curves.follow})")
     run.add_argument("--curve-tolerance", type=float, metavar="T",
-                     help=f"the status is 'curves off' where a curve is farther than T scl from the edges (default {d.curves.tolerance:g})")
+                     help=f"the edges must follow every curve within T scl: with --follow refine the size is lowered until they "
+                     f"can, and run again where a mesh still misses one; the status is 'curves off' where a curve is "
+                     f"farther (default {d.curves.tolerance:g})")
     run.add_argument("--allow-large", action="store_true",
                      help=f"allow more than {d.initial.max_triangles:,.0f} expected triangles")
 

@@ -22,6 +22,12 @@ the last tooth on seed 0, 0.19-0.20 at the other end on seeds 2, 3) and the asse
 time step 4.5-6.0 ms; without, 0.187, 0.188, 0.190, 0.185 and 7.1-7.3 ms, all at the
 39-degree corner, whose one triangle has that piece and angle whatever the size
 (`_corners` lengthens it).
+
+These limits assume edges of the target's length placed anywhere along the curve; the
+optimised mesh's edges spread about it (on faulted's curves the 90th percentile is 1.23
+times the target, and a chord misses an arc by kappa L^2 / 8), so a rough curve can
+still be missed. `miss_limits` measures the finished mesh and asks for the size that
+would have followed it where it did not (the pipeline's refit).
 """
 
 from __future__ import annotations
@@ -33,12 +39,20 @@ from jaxtyping import Float
 
 from ._curves import Curve
 from ._gaps import subdivide
+from ._mesh import Mesh
 from ._sizing import SizeField
 
 # the ladder of d / scl tried, largest first: each step 0.8x, so the size found is within
 # 25 % of the largest that follows the curve
 _LADDER = 0.8 ** np.arange(0, 14)
 _CORNER = 30.0  # degrees: the key points' corner angle (`key_points`)
+# a refit aims every sample at this fraction of the tolerance: the size is lowered to
+# sqrt(aim tolerance / miss) of the target wherever that is below it (a chord's miss goes
+# as its length squared), also at samples still within the tolerance, which the next
+# mesh's edges, spread about the target, could miss (faulted at tolerance 0.05: lowering
+# only the samples over the tolerance, to 0.8 sqrt(tolerance / miss), left it 0.064 and
+# 0.068 scl off after one and two refits; aiming all at 0.6 met it in one, 0.049)
+_REFIT_AIM = 0.6
 #: a closed curve's corner sharper than this (inside, degrees) gets one triangle (`_corners`)
 SHARP = 100.0
 
@@ -133,3 +147,27 @@ def feature_limits(
         pts.append(p[keep])
         want.append(w[keep])
     return np.vstack(pts), np.concatenate(want)
+
+
+def miss_limits(
+    mesh: Mesh, curves: Sequence[Curve], size: SizeField, target: SizeField, *, tolerance: float, floor: float
+) -> tuple[Float[np.ndarray, "k 2"], Float[np.ndarray, " k"], float]:
+    """Where the finished ``mesh`` comes near to missing a curve (the distance
+    `quality_report` gives, over the velocity's ``size``, above ``_REFIT_AIM`` of
+    ``tolerance`` scl): those sample points, the inscribed diameter each needs (``target``
+    there times sqrt(aim tolerance / miss), never below ``floor`` times ``size``), and the
+    largest miss (scl). Host."""
+    from ._quality import curve_samples
+
+    pts, want, worst = [np.zeros((0, 2))], [np.zeros(0)], 0.0
+    for c in curves:
+        p, _, rel = curve_samples(mesh, c, size)
+        if not len(rel):
+            continue
+        worst = max(worst, float(np.max(rel)))
+        off = rel > _REFIT_AIM * tolerance
+        p, rel = p[off], rel[off]
+        d = target.sample(p) * np.sqrt(_REFIT_AIM * tolerance / rel)
+        pts.append(p)
+        want.append(np.maximum(d, floor * size.sample(p)))
+    return np.vstack(pts), np.concatenate(want), worst

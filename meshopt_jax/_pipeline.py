@@ -1,7 +1,8 @@
 """The main job as a composition of stages (thesis figure 5-3 plus our snap step).
 
 ``optimize``: stage 1, stage 2, snap, polish, trim. ``mesh_model``: the initial
-size-adapted mesh (5-1), then ``optimize``.
+size-adapted mesh (5-1), then ``optimize``; with ``follow="refine"``, run again on a size
+lowered where the result missed a curve (`_refit`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from . import _stages as stages
 from ._curves import Curve, domain_curve
 from ._corners import lengthen_corner_pieces
 from ._errors import MeshoptError
-from ._features import feature_limits
+from ._features import feature_limits, miss_limits
 from ._gaps import gap_limits, lower_size
 from ._joins import Join, join_curves
 from ._mesh import Mesh
@@ -99,9 +100,10 @@ def optimize(
     return _optimize(mesh, domain, curves, joins, size, fixed, options, progress)
 
 
-def _optimize(mesh, domain, curves, joins, size, fixed, options, progress, target=None) -> MeshResult:
+def _optimize(mesh, domain, curves, joins, size, fixed, options, progress, target=None, rescue=True) -> MeshResult:
     """``optimize`` on curves already checked and joined; ``target``: ``size`` lowered across
-    the gaps between them (computed here when not given)."""
+    the gaps between them (computed here when not given); ``rescue``: a skipped stage 2 is
+    run after all where the snap alone leaves a curve off."""
     if target is None:
         target = _target_size(size, curves, options)
     if fixed is None:
@@ -113,7 +115,7 @@ def _optimize(mesh, domain, curves, joins, size, fixed, options, progress, targe
                       slide_bucket=problem.initial_slide_bucket())
     state, records = stages.stage1(problem, state)
     result = _after_stage1(problem, state, records)
-    if result.status.startswith("curves off") and stages.skips_stage2(problem, state):
+    if rescue and result.status.startswith("curves off") and stages.skips_stage2(problem, state):
         # The snap alone can leave a curve off where the seeds it started from were not
         # enough (the README's own-model example, through the command line's size
         # limits: its domain 0.16 scl off); stage 2 then runs after all, from stage 1's mesh.
@@ -152,8 +154,6 @@ def mesh_model(
     any solve.
     Open-curve ends near another curve are joined to it first (``options.curves``).
     """
-    from ._initial import initial_mesh
-
     options = _options(options)
     domain, curves = check_inputs(model, curves)
     size = resolve_size(model, scaleref, size)
@@ -161,10 +161,56 @@ def mesh_model(
     curves, joins = _joined(curves, size, options, progress)
     domain = domain_curve(curves)  # smoothed with the rest (follow="smooth")
     target = _target_size(size, curves, options)
+    refine = options.curves.follow == "refine"
+    result = _from_start(model, domain, curves, joins, size, target, options, progress, rescue=not refine)
+    if refine:
+        result = _refit(result, model, domain, curves, joins, size, target, options, progress)
+    return result
+
+
+def _from_start(model, domain, curves, joins, size, target, options, progress, rescue=True) -> MeshResult:
+    """The initial mesh on ``target``, then ``_optimize``."""
+    from ._initial import initial_mesh
+
     t0 = time.perf_counter()
     mesh = initial_mesh(model, curves, size=target, options=options.initial, progress=progress)
     stage_reporter(progress)("initial", {"triangles": mesh.n_triangles, "time_s": time.perf_counter() - t0})
-    return _optimize(mesh, domain, curves, joins, size, None, options, progress, target)
+    return _optimize(mesh, domain, curves, joins, size, None, options, progress, target, rescue)
+
+
+#: at most this many runs again after a result that misses a curve (faulted at tolerance 0.05 needs one)
+REFITS = 2
+
+
+def _refit(result, model, domain, curves, joins, size, target, options, progress) -> MeshResult:
+    """While ``result``'s status says it misses a curve by more than
+    ``options.curves.tolerance`` scl, the target size lowered where it does (`miss_limits`)
+    and the job run again from the initial mesh, at most ``REFITS`` times; the last of
+    them (or the first where nothing can be lowered) runs a skipped stage 2 after all
+    where the snap alone leaves a curve off (``_optimize``'s rescue, which the earlier runs
+    leave out: on faulted at tolerance 0.05 it took 400 evaluations and still missed,
+    where one refit of 288 met it). The result that misses least is kept, its ``records``
+    preceded by the earlier runs' (so evaluations and wall times count all the work)."""
+    c = options.curves
+    best, worst, records, rescued = result, float("inf"), [], False
+    for k in range(REFITS + 1):
+        records.extend(result.records)
+        if not result.status.startswith("curves off"):  # followed (or unusable: no refit helps)
+            best = result if result.status == "ok" else best
+            break
+        pts, want, miss = miss_limits(result.mesh, curves, size, target, tolerance=c.tolerance, floor=c.gap_floor)
+        if miss < worst:
+            best, worst = result, miss
+        if k == REFITS or rescued:
+            break
+        lowered = lower_size(target, pts, want, grade=c.gap_grade, floor=c.gap_floor)
+        rescued = k + 1 == REFITS or lowered is target
+        target = lowered
+        text = (f"curves {miss:.2f} scl off (tolerance {c.tolerance:g}): the size lowered at {len(pts)} points "
+                f"near them, run {k + 2} of at most {REFITS + 1}")
+        stage_reporter(progress)("rerun", {"stage": "refit", "text": text})
+        result = _from_start(model, domain, curves, joins, size, target, options, progress, rescue=rescued)
+    return dataclasses.replace(best, records=tuple(records))
 
 
 def _check_enough(size: SizeField, domain: Curve) -> None:

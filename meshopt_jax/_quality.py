@@ -28,6 +28,7 @@ __all__ = [
     "QualityReport",
     "quality_report",
     "curve_distances",
+    "curve_samples",
     "triangle_quality",
     "TIME_STEP_CONSTANT",
     "FIT_TOLERANCE",
@@ -181,23 +182,19 @@ def _default_spacing(curve: Curve, size: SizeField) -> float:
     return float(np.min(size.sample(curve.points))) / 20.0
 
 
-def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | None = None) -> dict:
-    """How closely the mesh edges follow one curve. Host.
+def curve_samples(
+    mesh: Mesh, curve: Curve, size: SizeField, spacing: float | None = None
+) -> tuple[Float[np.ndarray, "k 2"], Float[np.ndarray, " k"], Float[np.ndarray, " k"]]:
+    """The sample points of one curve that `curve_distances` counts, the arc length each
+    stands for (m) and its distance to the nearest mesh edge over scl there. Host.
 
     The curve is sampled at most ``spacing`` metres apart (default: 1/20 of the smallest
-    scl at its vertices), its vertices included. For each sample point the distance to the nearest mesh
-    edge (any edge, point-to-segment) is divided by scl there. Each point stands for its
-    share of arc length (half of each adjacent segment).
-
-    Returns a dict of plain floats: ``max`` and ``mean`` (arc-length weighted) of
-    distance / scl, ``frac_within_0.05``: the fraction of the counted length whose
-    distance is at most 0.05 scl, ``length`` (m) counted, ``samples`` counted.
-
-    Only the part on the mesh counts: an open curve may run past a trimmed mesh, so the
-    leading and trailing runs of sample points outside the mesh are dropped. Points
-    outside the mesh elsewhere (where a closed domain curve bulges past the mesh boundary,
-    say) are kept, so a boundary the mesh misses shows up as distance. With no sample on
-    the mesh the values are NaN.
+    scl at its vertices), its vertices included. Each point stands for its share of arc
+    length (half of each adjacent segment). Only the part on the mesh counts: an open
+    curve may run past a trimmed mesh, so the leading and trailing runs of sample points
+    outside the mesh are dropped. Points outside the mesh elsewhere (where a closed domain
+    curve bulges past the mesh boundary, say) are kept, so a boundary the mesh misses
+    shows up as distance.
     """
     from ._locate import locate_points
 
@@ -226,10 +223,24 @@ def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | 
                 weight[last] = 0.5 * seg[last - 1] if last > 0 else 0.0
     pts, w = dense[keep], weight[keep]
     if len(pts) == 0:
+        return pts, w, np.zeros(0)
+    dist, _ = _edge_distance(mesh, pts, located[keep])  # the dropped ends never reach the KD-tree
+    return pts, w, dist / size.sample(pts)
+
+
+def curve_distances(mesh: Mesh, curve: Curve, size: SizeField, spacing: float | None = None) -> dict:
+    """How closely the mesh edges follow one curve: for each of `curve_samples`'s points
+    the distance to the nearest mesh edge (any edge, point-to-segment) over scl there. Host.
+
+    Returns a dict of plain floats: ``max`` and ``mean`` (arc-length weighted) of
+    distance / scl, ``frac_within_0.05``: the fraction of the counted length whose
+    distance is at most 0.05 scl, ``length`` (m) counted, ``samples`` counted. With no
+    sample on the mesh the values are NaN.
+    """
+    pts, w, rel = curve_samples(mesh, curve, size, spacing)
+    if len(pts) == 0:
         nan = float("nan")
         return {"max": nan, "mean": nan, f"frac_within_{FIT_TOLERANCE}": nan, "length": 0.0, "samples": 0}
-    dist, _ = _edge_distance(mesh, pts, located[keep])  # the dropped ends never reach the KD-tree
-    rel = dist / size.sample(pts)
     total = float(np.sum(w))
     return {
         "max": float(np.max(rel)),

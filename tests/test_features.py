@@ -98,3 +98,26 @@ def test_corner_pieces_that_stay():
     back = mj.Curve(pts[::-1], closed=True, name="domain")
     moves = lengthen_corner_pieces([back], size, tolerance=0.1, floor=0.25)[1]
     assert len(moves) == 1 and moves[0].point == tuple(pts[2])
+
+
+def test_miss_limits_against_an_arcs_sagitta():
+    """A mesh edge under a circular arc of sagitta s: the largest miss is s / scl, and the
+    size asked at the apex is sqrt(aim tolerance / miss) of the target (a chord's miss goes
+    as its length squared); a curve along the edges asks nothing."""
+    from meshopt_jax._features import _REFIT_AIM, miss_limits
+    from meshopt_jax._mesh import Mesh
+
+    size, L, s = _flat(), 100.0, 4.0
+    mesh = Mesh(np.array([[100.0, 100.0], [100.0 + L, 100.0], [100.0 + L, 100.0 + L], [100.0, 100.0 + L]]),
+                np.array([[0, 1, 2], [0, 2, 3]]))
+    R = (s * s + L * L / 4) / (2 * s)
+    x = np.linspace(100.0, 100.0 + L, 201)  # the apex (x = 150) is a vertex
+    arc = mj.Curve(np.c_[x, 100.0 + s - R + np.sqrt(R * R - (x - 150.0) ** 2)], name="arc")
+    pts, want, worst = miss_limits(mesh, [arc], size, size, tolerance=0.05, floor=0.25)
+    assert worst == pytest.approx(s / SCL, rel=1e-9)
+    assert np.all(pts[:, 1] - 100.0 > _REFIT_AIM * 0.05 * SCL - 1e-6)  # the samples above the aim
+    assert want.min() == pytest.approx(SCL * np.sqrt(_REFIT_AIM * 0.05 / (s / SCL)), rel=1e-9)
+    assert np.all(want < SCL) and np.all(want >= 0.25 * SCL)
+    edge = mj.Curve(np.array([[100.0, 100.0], [100.0 + L, 100.0]]), name="on")
+    pts, want, worst = miss_limits(mesh, [edge], size, size, tolerance=0.05, floor=0.25)
+    assert len(pts) == 0 and worst < 1e-12

@@ -146,9 +146,11 @@ def test_polish_solves_stop_on_their_own_energy_test():
 
 
 def test_stage_2_runs_after_all_when_the_snap_alone_leaves_a_curve_off(monkeypatch):
-    """A skipped stage 2 whose result is "curves off" is run after all, from stage 1's
-    mesh (the slow test_cli run of the README's own model meets such a case)."""
+    """In ``optimize`` (and in mesh_model without the refit, ``follow`` other than
+    "refine") a skipped stage 2 whose result is "curves off" is run after all, from stage
+    1's mesh (the slow test_cli run of the README's own model met such a case)."""
     from meshopt_jax import _stages as stages
+    from meshopt_jax import initial_mesh, optimize, size_field
 
     real, calls, events = stages._conformity, [], []
 
@@ -158,9 +160,38 @@ def test_stage_2_runs_after_all_when_the_snap_alone_leaves_a_curve_off(monkeypat
 
     monkeypatch.setattr(stages, "_conformity", first_off)
     ex = examples.load(SMALL["name"])
-    res = mesh_model(ex.model, ex.curves, scaleref=SMALL["scaleref"],
-                     progress=lambda stage, i, n, info: events.append((stage, info)))
+    size = size_field(ex.model, scaleref=SMALL["scaleref"])
+    res = optimize(initial_mesh(ex.model, ex.curves, size=size), ex.model, ex.curves, size=size,
+                   progress=lambda stage, i, n, info: events.append((stage, info)))
     assert len(calls) == 2 and res.status == "ok"
     assert _stage2(res) and [r.stage for r in res.records].count("stage1") == 1
     assert [stage for stage, _ in events].count("rerun") == 1
     assert [info["status"] for stage, info in events if stage == "done" and "status" in info] == ["ok"]
+
+
+def test_a_result_that_misses_a_curve_is_refitted_and_the_closest_kept(monkeypatch):
+    """follow="refine": at a tolerance the first mesh misses (0.01 scl), mesh_model lowers
+    the size where it missed and runs again, REFITS times at most; it keeps the run that
+    misses least (never worse than the first run alone, by quality_report's distance),
+    reports each refit, and its records hold every run's solves."""
+    from meshopt_jax import _pipeline as pipeline
+    from meshopt_jax import CurveOptions, quality_report
+
+    ex = examples.load(SMALL["name"])
+    opts = Options().replace(curves=CurveOptions(tolerance=0.01))
+
+    def run(refits):
+        monkeypatch.setattr(pipeline, "REFITS", refits)
+        events = []
+        res = mesh_model(ex.model, ex.curves, scaleref=SMALL["scaleref"], options=opts,
+                         progress=lambda stage, i, n, info: events.append((stage, info)))
+        miss = max(c["max"] for c in quality_report(res.mesh, ex.model, ex.curves, scaleref=SMALL["scaleref"])["curves"].values())
+        return res, miss, [info for stage, info in events if stage == "rerun" and info.get("stage") == "refit"]
+
+    first, miss0, none = run(0)
+    assert first.status.startswith("curves off") and miss0 > 0.01 and none == []
+    res, miss, refits = run(2)
+    assert 1 <= len(refits) <= 2 and "tolerance 0.01" in refits[0]["text"]
+    assert [r.stage for r in res.records].count("stage1") == len(refits) + 1
+    assert miss <= miss0 + 1e-12 and not res.status.startswith("degenerate")
+    assert res.status == "ok" or res.status.startswith("curves off")
