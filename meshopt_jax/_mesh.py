@@ -147,8 +147,13 @@ def angle_deficits(
     equilateral mesh would put there beyond the ones ``triangles`` have (host).
 
     ``(n,)``; with ``region`` (a label < ``n_regions`` per triangle) ``(n, n_regions)``,
-    each vertex's triangles counted per region (per side of a curve).
+    each vertex's triangles counted per region (per side of a curve). Large arrays go to
+    the compiled loops, which give the same doubles (`_triangle_measures`).
     """
+    if len(triangles) >= _COMPILED_MIN:
+        from ._triangle_measures import angle_deficits as compiled
+
+        return compiled(points, triangles, n, region, n_regions)
     n_reg = 1 if region is None else n_regions
     key = np.asarray(triangles, dtype=np.int64) * n_reg + (0 if region is None else region[:, None])
     count = np.bincount(key.ravel(), minlength=n * n_reg).astype(float)

@@ -8,7 +8,8 @@ times and for the areas 241 times (a cProfile of model2's end-to-end run: 5.2 s 
 1.5 s in NumPy). `_mesh` keeps NumPy below 2e4 triangles: small runs never compile these. The interior
 edges come in `_mesh.interior_edges`'s order (a stable sort of the directed edges by
 (min, max) vertex), by two counting sorts instead of NumPy's argsort of 3m keys; the
-repeated-triangle check of every `Mesh` by one.
+repeated-triangle check of every `Mesh` by one; the valence flips' angle deficits with
+NumPy's own arctan2 between two loops.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numba
 import numpy as np
 from jaxtyping import Float, Int
 
-__all__ = ["signed_areas", "radius_ratios", "interior_edges", "any_repeated"]
+__all__ = ["signed_areas", "radius_ratios", "interior_edges", "any_repeated", "angle_deficits"]
 
 
 @numba.njit(cache=True, parallel=True)
@@ -137,3 +138,44 @@ def any_repeated(triangles: Int[np.ndarray, "m 3"], n_points: int) -> bool:
     """Whether two triangles have the same three vertices (host, compiled; `Mesh` checks it
     at every construction: 1.4e6 triangles took 0.5 s by NumPy's sort of one key each)."""
     return bool(_any_repeated(np.ascontiguousarray(triangles, dtype=np.int64), int(n_points)))
+
+
+@numba.njit(cache=True, parallel=True)
+def _corner_terms(x, z, tri):  # pragma: no cover - compiled
+    """(3, m) |u x v| and u . v at each corner k of each triangle (u, v: its two edges)."""
+    m = len(tri)
+    cross = np.empty((3, m))
+    dot = np.empty((3, m))
+    for t in numba.prange(m):
+        for k in range(3):
+            i0, i1, i2 = tri[t, k], tri[t, (k + 1) % 3], tri[t, (k + 2) % 3]
+            ux, uz, vx, vz = x[i1] - x[i0], z[i1] - z[i0], x[i2] - x[i0], z[i2] - z[i0]
+            cross[k, t] = math.fabs(ux * vz - uz * vx)  # np.abs: +0.0 for -0.0
+            dot[k, t] = (0.0 + ux * vx) + uz * vz  # np.sum starts from +0.0: -0.0 + -0.0 would give atan2 pi, not 0
+    return cross, dot
+
+
+@numba.njit(cache=True)
+def _deficit_sums(key, ang, slots):  # pragma: no cover - compiled
+    """NumPy's bincounts in their order: each corner's angles summed per slot in triangle
+    order, the three corners' sums added from zero; minus the triangle counts."""
+    count = np.zeros(slots)
+    total = np.zeros(slots)
+    for k in range(3):
+        part = np.zeros(slots)
+        for t in range(len(key)):
+            part[key[t, k]] += ang[k, t]
+            count[key[t, k]] += 1.0
+        total += part
+    return total / (np.pi / 3.0) - count
+
+
+def angle_deficits(points, triangles, n: int, region=None, n_regions: int = 1) -> np.ndarray:
+    """`_mesh.angle_deficits`, compiled around NumPy's arctan2 (Numba's atan2 differs from
+    it in the last bit of 30,335 of 2e6 angles): the same doubles (host)."""
+    n_reg = 1 if region is None else n_regions
+    tri = np.ascontiguousarray(triangles, dtype=np.int64)
+    key = tri * n_reg + (0 if region is None else np.asarray(region, dtype=np.int64)[:, None])
+    cross, dot = _corner_terms(*_columns(points, tri))
+    out = _deficit_sums(np.ascontiguousarray(key), np.arctan2(cross, dot), n * n_reg)
+    return out if region is None else out.reshape(n, n_reg)

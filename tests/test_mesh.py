@@ -156,6 +156,34 @@ def test_compiled_interior_edges_are_numpy_s_in_its_order(monkeypatch, random_me
                 np.testing.assert_array_equal(a, b)
 
 
+def test_compiled_angle_deficits_give_the_numpy_doubles(monkeypatch, random_mesh):
+    """`angle_deficits` from the compiled loops (NumPy's arctan2 between them): the same
+    doubles as the NumPy expression, with and without regions, on a mesh and on random
+    triples (zero-length edges, inverted triangles); on the mesh each inner vertex's value
+    is its angle sum, 2 pi, over 60 degrees less its triangle count."""
+    from meshopt_jax import _mesh
+    from meshopt_jax._triangle_measures import angle_deficits
+
+    rng = np.random.default_rng(7)
+    mesh = random_mesh(400, seed=3)
+    p = rng.uniform(0.0, 1e3, (300, 2))
+    p[5] = p[9]
+    cases = [(mesh.points, np.asarray(mesh.triangles), mesh.n_points),
+             (p, rng.integers(0, 300, (4000, 3)), 300)]
+    for pts, tri, n in cases:
+        region = rng.integers(0, 3, len(tri))
+        for reg, nr in ((None, 1), (region, 3)):
+            monkeypatch.setattr(_mesh, "_COMPILED_MIN", 10**9)  # NumPy
+            expected = _mesh.angle_deficits(pts, tri, n, reg, nr)
+            monkeypatch.setattr(_mesh, "_COMPILED_MIN", 1)  # compiled, through the host function
+            np.testing.assert_array_equal(_mesh.angle_deficits(pts, tri, n, reg, nr), expected)
+            np.testing.assert_array_equal(angle_deficits(pts, tri, n, reg, nr), expected)
+    inner = np.setdiff1d(np.arange(mesh.n_points), mesh.boundary_vertices().nonzero()[0])
+    count = np.bincount(np.asarray(mesh.triangles).ravel(), minlength=mesh.n_points)
+    np.testing.assert_allclose(angle_deficits(mesh.points, mesh.triangles, mesh.n_points)[inner],
+                               6.0 - count[inner], atol=1e-9)
+
+
 def test_compiled_repeated_triangle_check_against_a_set_of_vertex_triples(monkeypatch, random_mesh):
     """`any_repeated` says whether two triangles share their three vertices, in any order,
     as a set of sorted triples does; and a large Mesh refuses a repeat with the same
