@@ -31,9 +31,18 @@ def _classify(topo: SearchMesh, t, q):
     return ok, kind, k
 
 
+# from this many points the parity is the compiled banded test (the same answers): the
+# domain curve's 1.2e5 samples off model2's final 1e6 mesh took 1.5 s here
+_COMPILED_PARITY = 2_000
+
+
 def _inside_boundary(topo: SearchMesh, q):
     """Parity of the boundary edges crossed by a ray in +x from each point (host)."""
     pu, pw = topo.points[topo.bu], topo.points[topo.bw]
+    if len(q) >= _COMPILED_PARITY:
+        from ._point_in_polygon import ray_parity
+
+        return ray_parity(pu, pw, q)
     out = np.zeros(len(q), dtype=bool)
     chunk = max(1, 4_000_000 // max(len(pu), 1))
     for s in range(0, len(q), chunk):

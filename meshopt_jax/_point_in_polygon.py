@@ -7,7 +7,8 @@ first put into horizontal bands (one per polygon vertex over its height), so eac
 tests only the edges of its band, with matplotlib's own crossing test (`_path.h`,
 ``point_in_path_impl``: the even-odd rule, an edge counted where exactly one of its ends
 is at or above the point, by the same expression), so the same answer on every point,
-including those on an edge (tested).
+including those on an edge (tested). `ray_parity` is the point location's boundary
+parity (`_locate._inside_boundary`) on the same bands.
 """
 
 from __future__ import annotations
@@ -16,19 +17,18 @@ import numba
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-__all__ = ["contains_points", "contains_centroids"]
+__all__ = ["contains_points", "contains_centroids", "ray_parity"]
 
 
-def _bands(x: np.ndarray, z: np.ndarray, n_bands: int) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """CSR ``(start (n_bands + 1,), edge (k,))`` of the polygon edges i -> i + 1 (the last
-    back to the first) whose height range meets each band, the bands' base and height."""
-    z0, z1 = float(np.min(z)), float(np.max(z))
+def _bands(za: np.ndarray, zb: np.ndarray, n_bands: int) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """CSR ``(start (n_bands + 1,), edge (k,))`` of the edges (ends at heights ``za``,
+    ``zb``) whose height range meets each band, the bands' base and height."""
+    z0, z1 = float(min(np.min(za), np.min(zb))), float(max(np.max(za), np.max(zb)))
     dz = (z1 - z0) / n_bands if z1 > z0 else 1.0
-    za, zb = z, np.roll(z, -1)
     lo = np.clip(np.floor((np.minimum(za, zb) - z0) / dz).astype(np.int64), 0, n_bands - 1)
     hi = np.clip(np.floor((np.maximum(za, zb) - z0) / dz).astype(np.int64), 0, n_bands - 1)
     count = hi - lo + 1
-    edge = np.repeat(np.arange(len(z)), count)
+    edge = np.repeat(np.arange(len(za)), count)
     band = np.repeat(lo - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
     order = np.argsort(band, kind="stable")
     start = np.searchsorted(band[order], np.arange(n_bands + 1))
@@ -50,6 +50,24 @@ def _inside(x, z, start, edge, z0, dz, px, pz):  # pragma: no cover - compiled
             if ((vty1 - pz) * (vtx0 - vtx1) >= (vtx1 - px) * (vty0 - vty1)) == yflag1:
                 inside = not inside
     return inside
+
+
+@numba.njit(cache=True, parallel=True)
+def _parity(ax, az, bx, bz, start, edge, z0, dz, tx, tz):  # pragma: no cover - compiled
+    out = np.zeros(len(tx), dtype=np.bool_)
+    nb = len(start) - 1
+    for p in numba.prange(len(tx)):
+        px, pz = tx[p], tz[p]
+        b = min(max(int(np.floor((pz - z0) / dz)), 0), nb - 1)
+        odd = False
+        for k in range(start[b], start[b + 1]):
+            i = edge[k]
+            if (az[i] > pz) != (bz[i] > pz):
+                # `_locate._inside_boundary`'s expression, in its order
+                if ax[i] + (pz - az[i]) * (bx[i] - ax[i]) / (bz[i] - az[i]) > px:
+                    odd = not odd
+        out[p] = odd
+    return out
 
 
 @numba.njit(cache=True, parallel=True)
@@ -75,7 +93,7 @@ def _contains_centroids(x, z, start, edge, z0, dz, vx, vz, tri):  # pragma: no c
 def _polygon(loop):
     loop = np.asarray(loop, dtype=np.float64)
     x, z = np.ascontiguousarray(loop[:, 0]), np.ascontiguousarray(loop[:, 1])
-    return (x, z, *_bands(x, z, len(loop)))
+    return (x, z, *_bands(z, np.roll(z, -1), len(loop)))
 
 
 def contains_points(loop: Float[np.ndarray, "l 2"], points: Float[np.ndarray, "k 2"]) -> Bool[np.ndarray, " k"]:
@@ -98,3 +116,17 @@ def contains_centroids(
     p = np.asarray(points, dtype=np.float64)
     return _contains_centroids(*_polygon(loop), np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
                                np.ascontiguousarray(triangles))
+
+
+def ray_parity(
+    a: Float[np.ndarray, "b 2"], b: Float[np.ndarray, "b 2"], points: Float[np.ndarray, "k 2"]
+) -> Bool[np.ndarray, " k"]:
+    """``(k,)`` True where a ray in +x from a point crosses an odd number of the segments
+    ``a -> b``: `_locate._inside_boundary`'s test, the same answers (host, compiled)."""
+    q = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(a) == 0 or len(q) == 0:
+        return np.zeros(len(q), dtype=bool)
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    ax, az, bx, bz = (np.ascontiguousarray(v) for v in (a[:, 0], a[:, 1], b[:, 0], b[:, 1]))
+    start, edge, z0, dz = _bands(az, bz, max(len(a), 1))
+    return _parity(ax, az, bx, bz, start, edge, z0, dz, np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1]))

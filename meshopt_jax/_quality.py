@@ -97,14 +97,18 @@ def clear_caches() -> None:
     _EDGE_TREES.clear()
 
 
-def _edge_tree(mesh: Mesh):
-    cached = _EDGE_TREES.get(mesh)
+def _tree_of(mesh: Mesh, edges: np.ndarray):
+    a, b = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
+    half = 0.5 * float(np.max(np.linalg.norm(b - a, axis=1))) if len(edges) else 0.0
+    return edges, a, b, half, cKDTree(0.5 * (a + b))
+
+
+def _edge_tree(mesh: Mesh, boundary: bool = False):
+    """The KD-tree over all edges' midpoints, or over the boundary edges' (cached)."""
+    cached = _EDGE_TREES.get(mesh, {}).get(boundary)
     if cached is None:
-        edges = mesh.edges()
-        a, b = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
-        half = 0.5 * float(np.max(np.linalg.norm(b - a, axis=1)))
-        cached = (edges, a, b, half, cKDTree(0.5 * (a + b)))
-        _EDGE_TREES[mesh] = cached
+        cached = _tree_of(mesh, mesh.boundary_edges() if boundary else mesh.edges())
+        _EDGE_TREES.setdefault(mesh, {})[boundary] = cached
     return cached
 
 
@@ -119,8 +123,13 @@ def nearest_edge_distance(
     the candidate set is complete when its farthest midpoint lies beyond best + L/2; the
     points where it does not are redone with twice as many candidates, until complete.
     """
+    return _nearest_in(_edge_tree(mesh), points, k)
+
+
+def _nearest_in(tree_of, points, k: int = 16):
+    """`nearest_edge_distance` over the edges of one `_edge_tree`."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    edges, a, b, half, tree = _edge_tree(mesh)
+    edges, a, b, half, tree = tree_of
     best = np.empty(len(pts))
     which = np.empty(len(pts), dtype=np.int64)
     todo = np.arange(len(pts))
@@ -151,7 +160,7 @@ def _edge_distance(
     segment from the point to any other edge leaves T through one of them. So each
     point is located (the crossing search's exact point location, ten times faster than
     matplotlib's trifinder at 1e5 triangles) and measured against its triangle's edges;
-    the points off the mesh go to `nearest_edge_distance`. On the end-to-end benchmark's
+    the points off the mesh to the nearest boundary edge. On the end-to-end benchmark's
     1e6 start (model2, 1.4e6 triangles, 3.2e5 samples on its four curves) this took the
     four curves' fit from 10.1 s to 2.7 s, the same values (before: a KD-tree over 2e6
     edge midpoints, 16 candidates a point, and the point location besides)."""
@@ -165,7 +174,10 @@ def _edge_distance(
     p, q = mesh.points, pts[on]
     dist[on] = np.min([_segment_distance(q, p[v[:, k]], p[v[:, (k + 1) % 3]]) for k in range(3)], axis=0)
     if not on.all():
-        dist[~on] = nearest_edge_distance(mesh, pts[~on])[0]
+        # a point off the mesh is nearest to a boundary edge (every other edge lies in
+        # the mesh, beyond the boundary from it): the tree and its queries 3.8 -> 0.15 s for
+        # the domain curve's 40,787 samples off model2's final 1e6 mesh, the same distances
+        dist[~on] = _nearest_in(_edge_tree(mesh, boundary=True), pts[~on])[0]
     return dist, on
 
 

@@ -19,7 +19,7 @@ from ._boundary import surface_line
 from ._conform import chain_edges
 from ._curves import Curve
 from ._errors import MeshoptError
-from ._mesh import _COMPILED_MIN, Mesh, radius_ratios_host
+from ._mesh import Mesh, radius_ratios_host
 
 __all__ = ["layers", "renumber_layers", "inside_domain", "absorbing_layer", "trim", "edges_in"]
 
@@ -74,11 +74,16 @@ def renumber_layers(layer: np.ndarray, mesh: Mesh, min_triangles: int = 3) -> np
     return _by_depth(layer, mesh)
 
 
+# from this many triangles the centroid test is compiled (`_mesh`'s threshold for its
+# measures: runs below it, the main job's among them, never compile it)
+_COMPILED_CENTROIDS = 20_000
+
+
 def inside_domain(mesh: Mesh, domain: Curve) -> np.ndarray:
     """``(m,)`` bool: the triangles whose centroid lies inside the closed domain curve
     (host; from 2e4 triangles by the compiled banded test, `_point_in_polygon`, which
     gives matplotlib's answers: 0.92 s -> 0.12 s for model2's 1.4e6 centroids at 1e6 against its 204 points)."""
-    if mesh.n_triangles >= _COMPILED_MIN:
+    if mesh.n_triangles >= _COMPILED_CENTROIDS:
         from ._point_in_polygon import contains_centroids
 
         return contains_centroids(domain.loop_points(), mesh.points, mesh.triangles)

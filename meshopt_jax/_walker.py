@@ -51,6 +51,9 @@ ON_EDGE = -2
 BEYOND = -3  # before the start / after the end of an open curve
 LEFT = -4  # t_end of a walker that left the mesh and was stopped there (stop_outside)
 _UNSET = -9
+# from this many walker x boundary-edge tests the re-entry search is compiled
+# (`_boundary_hits`, the same hits): 8,605 walkers x 5,600 edges took 2.4 s in NumPy
+_COMPILED_HITS = 2_000_000
 
 # Walker states.
 _TRI, _VERTEX, _EDGE_RUN, _OUT, _DONE = 0, 1, 2, 3, 4
@@ -343,20 +346,16 @@ class Walker:
         topo = self.topo
         pu, pw, pv = topo.points[topo.bu], topo.points[topo.bw], topo.points[topo.bv]
         chunk = max(1, 2_000_000 // max(len(pu), 1))
+        if len(c) * len(pu) >= _COMPILED_HITS:
+            chunk = len(c)
         for s0 in range(0, len(c), chunk):
             cc = c[s0 : s0 + chunk]
-            A, d, l0 = self.A[cc, None, :], self.d[cc, None, :], self.lam0[cc, None]
-            su, sw = side(A, d, pu[None]), side(A, d, pw[None])
-            sv = side(A, d, pv[None])
-            # A zero-length segment gives inf / nan here, which the masks below drop.
-            with np.errstate(divide="ignore", invalid="ignore"):
-                lam = edge_param(A, d, pu[None], pw[None])
-                lv = ((pv[None] - A) * d).sum(-1) / (d * d).sum(-1)
-            lam = np.where((su > 0) & (sw < 0) & (lam > l0) & (lam < 1), lam, np.inf)
-            lv = np.where((sv == 0) & (lv > l0) & (lv < 1), lv, np.inf)
-            ke, kv = np.argmin(lam, axis=1), np.argmin(lv, axis=1)
-            r = np.arange(len(cc))
-            le, lvv = lam[r, ke], lv[r, kv]
+            if len(c) * len(pu) >= _COMPILED_HITS:
+                from ._boundary_hits import first_hits
+
+                ke, le, kv, lvv = first_hits(self.A[cc], self.d[cc], self.lam0[cc], pu, pw, pv)
+            else:
+                ke, le, kv, lvv = _first_hits(self.A[cc], self.d[cc], self.lam0[cc], pu, pw, pv)
             for x in range(len(cc)):
                 ci = cc[x]
                 if not np.isfinite(min(le[x], lvv[x])):
@@ -400,3 +399,20 @@ class Walker:
             elif len(c):
                 self.reenter(c)
 
+
+
+def _first_hits(a, d, lam0, pu, pw, pv):
+    """`_boundary_hits.first_hits` in NumPy: every segment against every boundary edge
+    and vertex (host)."""
+    A, d, l0 = a[:, None, :], d[:, None, :], lam0[:, None]
+    su, sw = side(A, d, pu[None]), side(A, d, pw[None])
+    sv = side(A, d, pv[None])
+    # A zero-length segment gives inf / nan here, which the masks below drop.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = edge_param(A, d, pu[None], pw[None])
+        lv = ((pv[None] - A) * d).sum(-1) / (d * d).sum(-1)
+    lam = np.where((su > 0) & (sw < 0) & (lam > l0) & (lam < 1), lam, np.inf)
+    lv = np.where((sv == 0) & (lv > l0) & (lv < 1), lv, np.inf)
+    ke, kv = np.argmin(lam, axis=1), np.argmin(lv, axis=1)
+    r = np.arange(len(a))
+    return ke, lam[r, ke], kv, lv[r, kv]

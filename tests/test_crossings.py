@@ -383,3 +383,31 @@ def test_search_mesh_is_kept_per_mesh_and_not_shared_with_a_moved_copy(random_me
     np.testing.assert_array_equal(t1, t0)
     t2, _, _ = locate_points(moved, q)
     assert (t2 != t0).sum() > 100
+
+
+def test_compiled_boundary_hits_are_numpys():
+    """`Walker.reenter`'s search for where a segment outside the mesh comes back in: the
+    compiled one (boxes farther than round-off skipped) gives NumPy's first edge, first
+    vertex and their parameters, on random segments, segments through boundary vertices
+    (the vertex test's exact zeros), along boundary edges and of zero length."""
+    from meshopt_jax._boundary_hits import first_hits
+    from meshopt_jax._walker import _first_hits, search_mesh
+
+    rng = np.random.default_rng(9)
+    tri = _MESHES[1]
+    topo = search_mesh(tri)
+    pu, pw, pv = topo.points[topo.bu], topo.points[topo.bw], topo.points[topo.bv]
+    lo, hi = topo.points.min(axis=0) - 300.0, topo.points.max(axis=0) + 300.0
+    a = rng.uniform(lo, hi, (3000, 2))
+    b = rng.uniform(lo, hi, (3000, 2))
+    through = pv[rng.integers(0, len(pv), 400)]
+    a_v = rng.uniform(lo, hi, (400, 2))
+    along = (pu[:50], pw[:50] - pu[:50])
+    A = np.vstack([a, a_v, along[0], a[:20]])
+    D = np.vstack([b - a, 2.0 * (through - a_v), along[1], np.zeros((20, 2))])
+    lam0 = np.r_[np.zeros(3000), rng.uniform(0.0, 0.4, 400), np.zeros(len(along[0]) + 20)]
+    want = _first_hits(A, D, lam0, pu, pw, pv)
+    got = first_hits(A, D, lam0, pu, pw, pv)
+    assert np.isfinite(want[1]).sum() > 500 and np.isfinite(want[3]).sum() > 100
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)

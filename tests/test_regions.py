@@ -144,13 +144,39 @@ def test_inside_domain_of_a_large_mesh_is_matplotlibs_centroid_test():
     the centroids (NumPy's mean) of a Delaunay mesh of 3e4 points over the star."""
     from matplotlib.path import Path
 
-    from meshopt_jax._mesh import _COMPILED_MIN
-
     pts = np.random.default_rng(4).uniform([150.0, 50.0], [850.0, 750.0], (30_000, 2))
     tri = Delaunay(pts).simplices
     tri = np.where((signed_areas_host(pts, tri) < 0)[:, None], tri[:, [0, 2, 1]], tri)
     mesh = Mesh(pts, tri)
-    assert mesh.n_triangles >= _COMPILED_MIN
+    assert mesh.n_triangles >= regions._COMPILED_CENTROIDS
     loop = _star()
     got = regions.inside_domain(mesh, Curve(loop[:-1], closed=True, name="star"))
     np.testing.assert_array_equal(got, Path(loop).contains_points(pts[tri].mean(axis=1)))
+
+
+def test_compiled_boundary_parity_gives_the_numpy_answers(monkeypatch, random_mesh):
+    """The point location's boundary parity (a ray in +x crossing the boundary edges an
+    odd number of times) from the banded compiled test: the NumPy answers on random
+    points, the boundary's vertices, its edges' midpoints and points at its vertices'
+    heights, for a convex mesh and for one with a notch cut out."""
+    from meshopt_jax import _locate
+    from meshopt_jax._walker import search_mesh
+
+    rng = np.random.default_rng(8)
+    mesh = random_mesh(300, seed=4)
+    c = mesh.points[mesh.triangles].mean(axis=1)
+    notch = (np.abs(c[:, 0] - np.median(c[:, 0])) < 150.0) & (c[:, 1] > np.median(c[:, 1]))
+    kept = Mesh(mesh.points, mesh.triangles[~notch])
+    for m in (mesh, kept):
+        topo = search_mesh(m)
+        b = m.points[np.unique(m.boundary_edges())]
+        lo, hi = m.points.min(axis=0) - 50.0, m.points.max(axis=0) + 50.0
+        mid = 0.5 * (m.points[m.boundary_edges()[:, 0]] + m.points[m.boundary_edges()[:, 1]])
+        level = np.c_[rng.uniform(lo[0], hi[0], len(b)), b[:, 1]]
+        q = np.vstack([rng.uniform(lo, hi, (20_000, 2)), b, mid, level])
+        monkeypatch.setattr(_locate, "_COMPILED_PARITY", 10**12)
+        want = _locate._inside_boundary(topo, q)
+        monkeypatch.setattr(_locate, "_COMPILED_PARITY", 1)
+        got = _locate._inside_boundary(topo, q)
+        assert 0 < want.sum() < len(q)
+        np.testing.assert_array_equal(got, want)
