@@ -178,7 +178,8 @@ def _from_start(model, domain, curves, joins, size, target, options, progress, r
     return _optimize(mesh, domain, curves, joins, size, None, options, progress, target, rescue)
 
 
-#: at most this many runs again after a result that misses a curve (faulted at tolerance 0.05 needs one)
+#: at most this many runs again after a result that misses a curve, each a whole run (faulted at
+#: tolerance 0.05: its curves 0.064 -> 0.066 -> 0.053 scl off over the three runs)
 REFITS = 2
 
 
