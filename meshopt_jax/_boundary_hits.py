@@ -67,9 +67,8 @@ def first_hits(
     ``pu -> pw`` it crosses from outside (``su > 0 > sw``) at ``lam0 < lam < 1`` and that
     lam (inf: none; ke then 0), and the first boundary vertex ``pv`` on it (``side == 0``)
     in that range and its lam (host, compiled; `Walker.reenter`'s NumPy argmins)."""
-    scale = float(max(np.max(np.abs(pu)), np.max(np.abs(pv)), np.max(np.abs(a)), 1.0))
-    # a bounding box this far from the segment's cannot meet it, round-off included
-    margin = 1e-9 * scale + 1e-9 * float(np.max(np.abs(d))) if len(d) else 0.0
+    scale = max([1.0] + [float(np.max(np.abs(v))) for v in (pu, pv, a, d) if v.size])
+    margin = 2e-9 * scale  # a bounding box this far from the segment's cannot meet it, round-off included
     col = [np.ascontiguousarray(v, dtype=np.float64) for v in (a[:, 0], a[:, 1], d[:, 0], d[:, 1], lam0)]
     ends = [np.ascontiguousarray(v, dtype=np.float64) for v in (pu[:, 0], pu[:, 1], pw[:, 0], pw[:, 1], pv[:, 0], pv[:, 1])]
     return _hits(*col, *ends, margin)
