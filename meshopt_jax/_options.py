@@ -360,7 +360,7 @@ class CurveOptions:
             (``quality_report``'s curve distance); the result's status names the curves
             farther off ("curves off: ..."), so a mesh that misses a curve is never called
             "ok"; with ``follow="refine"`` a mesh that misses one is remade on a size lowered
-            where it did (`_pipeline._refit`). 0.1: issue 20's bound (0.05 costs faulted 25 % of its time step).
+            where it did (`_pipeline._refit`). 0.1: issue 20's bound (0.05 costs faulted 25-30 % of its time step).
         follow: "refine": the size field is lowered where a curve bends or turns within an
             element, until edges between its key points can follow it within
             ``tolerance`` (``_features``; the smallest di/scl pays, never below
