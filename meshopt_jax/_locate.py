@@ -32,7 +32,7 @@ def _classify(topo: SearchMesh, t, q):
 
 
 # from this many points the parity is the compiled banded test (the same answers): the
-# domain curve's 1.2e5 samples off model2's final 1e6 mesh took 1.5 s here
+# domain curve's 40,787 samples off model2's final 1e6 mesh took 1.5 s here
 _COMPILED_PARITY = 2_000
 
 

@@ -400,7 +400,6 @@ class Walker:
                 self.reenter(c)
 
 
-
 def _first_hits(a, d, lam0, pu, pw, pv):
     """`_boundary_hits.first_hits` in NumPy: every segment against every boundary edge
     and vertex (host)."""
