@@ -100,10 +100,12 @@ def optimize(
     return _optimize(mesh, domain, curves, joins, size, fixed, options, progress)
 
 
-def _optimize(mesh, domain, curves, joins, size, fixed, options, progress, target=None, rescue=True) -> MeshResult:
+def _optimize(mesh, domain, curves, joins, size, fixed, options, progress, target=None, rescue=True,
+              report=True) -> MeshResult:
     """``optimize`` on curves already checked and joined; ``target``: ``size`` lowered across
     the gaps between them (computed here when not given); ``rescue``: a skipped stage 2 is
-    run after all where the snap alone leaves a curve off."""
+    run after all where the snap alone leaves a curve off; ``report``: the result is
+    reported "done" (mesh_model's refit reports the one it keeps instead)."""
     if target is None:
         target = _target_size(size, curves, options)
     if fixed is None:
@@ -122,9 +124,14 @@ def _optimize(mesh, domain, curves, joins, size, fixed, options, progress, targe
         problem.report("rerun", {"stage": "stage2", "text": f"run after all: the snap alone left {result.status}"})
         forced = dataclasses.replace(problem, options=problem.options.replace(skip_seeded=False))
         result = _after_stage1(forced, state, records)
-    mesh = result.mesh
-    problem.report("done", {"triangles": mesh.n_triangles, "points": mesh.n_points, "status": result.status})
+    if report:
+        _report_done(stage_reporter(progress), result)
     return dataclasses.replace(result, joins=joins, curves=tuple(curves))
+
+
+def _report_done(report, result: MeshResult) -> None:
+    mesh = result.mesh
+    report("done", {"triangles": mesh.n_triangles, "points": mesh.n_points, "status": result.status})
 
 
 def _after_stage1(problem: Problem, state: MeshState, records: list[SolveRecord]) -> MeshResult:
@@ -161,21 +168,23 @@ def mesh_model(
     curves, joins = _joined(curves, size, options, progress)
     domain = domain_curve(curves)  # smoothed with the rest (follow="smooth")
     target = _target_size(size, curves, options)
-    refine = options.curves.follow == "refine"
-    result = _from_start(model, domain, curves, joins, size, target, options, progress, rescue=not refine)
-    if refine:
-        result = _refit(result, model, domain, curves, joins, size, target, options, progress)
+    if options.curves.follow != "refine":
+        return _from_start(model, domain, curves, joins, size, target, options, progress)
+    result = _from_start(model, domain, curves, joins, size, target, options, progress, rescue=False, report=False)
+    result = _refit(result, model, domain, curves, joins, size, target, options, progress)
+    _report_done(stage_reporter(progress), result)
     return result
 
 
-def _from_start(model, domain, curves, joins, size, target, options, progress, rescue=True) -> MeshResult:
-    """The initial mesh on ``target``, then ``_optimize``."""
+def _from_start(model, domain, curves, joins, size, target, options, progress, rescue=True,
+                report=True) -> MeshResult:
+    """The initial mesh on ``target``, then ``_optimize`` (``rescue``, ``report`` as there)."""
     from ._initial import initial_mesh
 
     t0 = time.perf_counter()
     mesh = initial_mesh(model, curves, size=target, options=options.initial, progress=progress)
     stage_reporter(progress)("initial", {"triangles": mesh.n_triangles, "time_s": time.perf_counter() - t0})
-    return _optimize(mesh, domain, curves, joins, size, None, options, progress, target, rescue)
+    return _optimize(mesh, domain, curves, joins, size, None, options, progress, target, rescue, report)
 
 
 #: at most this many runs again after a result that misses a curve, each a whole run (faulted at
@@ -210,7 +219,8 @@ def _refit(result, model, domain, curves, joins, size, target, options, progress
         text = (f"curves {miss:.2f} scl off (tolerance {c.tolerance:g}): the size lowered at {len(pts)} points "
                 f"near them, run {k + 2} of at most {REFITS + 1}")
         stage_reporter(progress)("rerun", {"stage": "refit", "text": text})
-        result = _from_start(model, domain, curves, joins, size, target, options, progress, rescue=rescued)
+        result = _from_start(model, domain, curves, joins, size, target, options, progress, rescue=rescued,
+                             report=False)
     return dataclasses.replace(best, records=tuple(records))
 
 
