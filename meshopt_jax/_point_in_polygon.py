@@ -36,9 +36,15 @@ def _bands(za: np.ndarray, zb: np.ndarray, n_bands: int) -> tuple[np.ndarray, np
 
 
 @numba.njit(cache=True, inline="always")
+def _band(pz, z0, dz, start):  # pragma: no cover - compiled
+    """The band holding height pz, clipped to the bands (`_bands`'s rule)."""
+    return min(max(int(np.floor((pz - z0) / dz)), 0), len(start) - 2)
+
+
+@numba.njit(cache=True, inline="always")
 def _inside(x, z, start, edge, z0, dz, px, pz):  # pragma: no cover - compiled
-    n, nb = len(x), len(start) - 1
-    b = min(max(int(np.floor((pz - z0) / dz)), 0), nb - 1)
+    n = len(x)
+    b = _band(pz, z0, dz, start)
     inside = False
     for k in range(start[b], start[b + 1]):
         i = edge[k]
@@ -55,10 +61,9 @@ def _inside(x, z, start, edge, z0, dz, px, pz):  # pragma: no cover - compiled
 @numba.njit(cache=True, parallel=True)
 def _parity(ax, az, bx, bz, start, edge, z0, dz, tx, tz):  # pragma: no cover - compiled
     out = np.zeros(len(tx), dtype=np.bool_)
-    nb = len(start) - 1
     for p in numba.prange(len(tx)):
         px, pz = tx[p], tz[p]
-        b = min(max(int(np.floor((pz - z0) / dz)), 0), nb - 1)
+        b = _band(pz, z0, dz, start)
         odd = False
         for k in range(start[b], start[b + 1]):
             i = edge[k]

@@ -62,6 +62,24 @@ def radius_ratios(points: Float[np.ndarray, "n 2"], triangles: Int[np.ndarray, "
 
 
 @numba.njit(cache=True)
+def _counting_sort(keys, src, n):  # pragma: no cover - compiled
+    """``src`` (indices into ``keys``, values in [0, n)) stably reordered by their keys, and
+    each key's first position in that order (``(n + 1,)``)."""
+    start = np.zeros(n + 1, np.int64)
+    for i in range(len(keys)):
+        start[keys[i] + 1] += 1
+    for v in range(n):
+        start[v + 1] += start[v]
+    fill = start[:-1].copy()
+    dst = np.empty(len(src), np.int64)
+    for j in range(len(src)):
+        i = src[j]
+        dst[fill[keys[i]]] = i
+        fill[keys[i]] += 1
+    return dst, start
+
+
+@numba.njit(cache=True)
 def _edge_pairs(tri, n):  # pragma: no cover - compiled
     """Directed edges 3 t + k stably sorted by (lo, hi) (a counting sort by hi, then a stable
     one by lo), and each two neighbours in that order with the same (lo, hi)."""
@@ -72,18 +90,8 @@ def _edge_pairs(tri, n):  # pragma: no cover - compiled
         for k in range(3):
             a, b = tri[t, k], tri[t, (k + 1) % 3]
             lo[3 * t + k], hi[3 * t + k] = min(a, b), max(a, b)
-    by_hi = np.empty(e, np.int64)
-    order = np.empty(e, np.int64)
-    for keys, src, dst in ((hi, np.arange(e), by_hi), (lo, by_hi, order)):
-        start = np.zeros(n + 1, np.int64)
-        for i in range(e):
-            start[keys[i] + 1] += 1
-        for v in range(n):
-            start[v + 1] += start[v]
-        for j in range(e):
-            i = src[j]
-            dst[start[keys[i]]] = i
-            start[keys[i]] += 1
+    by_hi = _counting_sort(hi, np.arange(e), n)[0]
+    order = _counting_sort(lo, by_hi, n)[0]
     count = 0
     for j in range(e - 1):
         if lo[order[j]] == lo[order[j + 1]] and hi[order[j]] == hi[order[j + 1]]:
@@ -113,19 +121,11 @@ def _any_repeated(tri, n):  # pragma: no cover - compiled
     a = np.empty(m, np.int64)
     b = np.empty(m, np.int64)
     c = np.empty(m, np.int64)
-    start = np.zeros(n + 1, np.int64)
     for t in range(m):
         x, y, z = tri[t, 0], tri[t, 1], tri[t, 2]
         lo, hi = min(x, y, z), max(x, y, z)
         a[t], b[t], c[t] = lo, x + y + z - lo - hi, hi
-        start[lo + 1] += 1
-    for v in range(n):
-        start[v + 1] += start[v]
-    fill = start[:-1].copy()
-    order = np.empty(m, np.int64)
-    for t in range(m):
-        order[fill[a[t]]] = t
-        fill[a[t]] += 1
+    order, start = _counting_sort(a, np.arange(m), n)
     for v in range(n):
         for i in range(start[v], start[v + 1]):
             for j in range(i + 1, start[v + 1]):

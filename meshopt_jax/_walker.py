@@ -345,17 +345,15 @@ class Walker:
         """Walkers outside the mesh: next entry through a boundary edge or vertex, if any."""
         topo = self.topo
         pu, pw, pv = topo.points[topo.bu], topo.points[topo.bw], topo.points[topo.bv]
-        chunk = max(1, 2_000_000 // max(len(pu), 1))
         if len(c) * len(pu) >= _COMPILED_HITS:
-            chunk = len(c)
+            from ._boundary_hits import first_hits as hits
+
+            chunk = len(c)  # no (walkers, edges) temporaries to bound
+        else:
+            hits, chunk = _first_hits, max(1, 2_000_000 // max(len(pu), 1))
         for s0 in range(0, len(c), chunk):
             cc = c[s0 : s0 + chunk]
-            if len(c) * len(pu) >= _COMPILED_HITS:
-                from ._boundary_hits import first_hits
-
-                ke, le, kv, lvv = first_hits(self.A[cc], self.d[cc], self.lam0[cc], pu, pw, pv)
-            else:
-                ke, le, kv, lvv = _first_hits(self.A[cc], self.d[cc], self.lam0[cc], pu, pw, pv)
+            ke, le, kv, lvv = hits(self.A[cc], self.d[cc], self.lam0[cc], pu, pw, pv)
             for x in range(len(cc)):
                 ci = cc[x]
                 if not np.isfinite(min(le[x], lvv[x])):
