@@ -94,8 +94,11 @@ def run_case(key, name, scaleref, gradient, weights=(1.0, 15.0, 1.0), solver="lb
     t0 = time.perf_counter()
     # on_curves=False: the thesis's start (no vertices placed on the curves), so that
     # stage 2's f3 does all the fitting and the two gradients can show what they do.
+    # follow="off": the velocity's size only, as in the thesis; "refine" would lower it near
+    # the curves and, on a result that misses one, run the whole job again on a smaller
+    # size (the refit), so the two gradients would end on different meshes.
     options = mj.Options().replace(weights=weights, solver=solver, gradient=gradient, snap=snap,
-                                   keep_meshes=True, padding=ex.padding, on_curves=False)
+                                   keep_meshes=True, padding=ex.padding, on_curves=False, follow="off")
     res = mj.mesh_model(ex.model, ex.curves, scaleref=scaleref, options=options)
     wall = time.perf_counter() - t0
     rep = mj.quality_report(res.mesh, ex.model, ex.curves, size=size)
