@@ -34,12 +34,13 @@ def main(argv=None) -> dict[str, str]:
     w.add_argument("--write", dest="write", action="store_true", default=None, help="rewrite RESULTS.md (default for a full run)")
     w.add_argument("--no-write", dest="write", action="store_false", help="print only")
     ap.add_argument("--sizes", type=float, nargs="+", default=None,
-                    help="triangle counts for energies and end_to_end (default 1e4 1e5 1e6; quick: 1e4)")
+                    help="triangle counts for energies and end_to_end (default 1e4 1e5 1e6; quick: 3e3)")
     ap.add_argument("--e2e-sizes", type=float, nargs="+", default=None, help="end_to_end sizes if different from --sizes")
     ap.add_argument("--only", nargs="+", choices=ALL, default=list(ALL))
     args = ap.parse_args(argv)
     write = (not args.quick) if args.write is None else args.write
-    sizes = args.sizes or ([1e4] if args.quick else [1e4, 1e5, 1e6])
+    # quick: 3e3, where every benchmark still runs its whole path (the smoke run 173 -> 122 s against 1e4)
+    sizes = args.sizes or ([3e3] if args.quick else [1e4, 1e5, 1e6])
     e2e_sizes = args.e2e_sizes or sizes
     sections: dict[str, str] = {}
     timings = {}
@@ -93,7 +94,7 @@ def main(argv=None) -> dict[str, str]:
 
         models = ("model1",) if args.quick else ("model1", "model2", "zigzag_smooth")
         body, _ = bench_solvers.run(models, None, max_steps=400, bfgs=True, plot=write,
-                                    overhead_sizes=(1e4,) if args.quick else (1e5, 1e6))
+                                    overhead_sizes=(3e3,) if args.quick else (1e5, 1e6))
         return {"Solvers": body}
 
     def end_to_end():
