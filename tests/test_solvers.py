@@ -328,3 +328,35 @@ def test_chunks_and_restarts_reuse_one_compiled_loop(exported, tmp_path, monkeyp
     (loop,) = store._MEMORY.values()
     assert loop._start._cache_size() == 1 and loop._advance._cache_size() == 1
     assert len(list(tmp_path.iterdir())) == int(exported)
+
+
+@pytest.mark.parametrize("exported", [False, True])
+def test_each_advance_donates_its_carry_and_the_solve_is_the_same(exported, tmp_path, monkeypatch):
+    """The loop's carry is donated to the next advance (its buffers hold the new carry:
+    about a fifth of the solve's memory at 1e5), jitted or exported; the driver never
+    reads a carry it gave away, so the steps and values are those of a solve in one chunk."""
+    from meshopt_jax import _solve_store as store
+
+    monkeypatch.setattr(store, "store_dir", lambda: tmp_path if exported else None)
+    given = []
+    advance = store.Loop.advance
+
+    def spy(self, carry, leaves, until, ftol):
+        out = advance(self, carry, leaves, until, ftol)
+        given.append([x for x in carry if isinstance(x, jax.Array) and x.size > 1])
+        return out
+
+    monkeypatch.setattr(store.Loop, "advance", spy)
+
+    def keyed(y, a):
+        return parts(y, a)
+
+    keyed.solve_key = "test quadratic, donated"
+    store.clear_caches()
+    options = SolverOptions(atol=1e-9, rtol=0.0, max_steps=200)
+    out = solve(keyed, np.zeros(20), SCALES, options, progress=lambda n, f: None, every=3)
+    whole = solve(keyed, np.zeros(20), SCALES, options)
+    assert len(given) > 2 and all(given)
+    assert all(x.is_deleted() for carry in given for x in carry)
+    assert out.steps == whole.steps
+    np.testing.assert_array_equal(out.values, whole.values)
