@@ -7,8 +7,9 @@ background PostView field on the size grid) with the three interfaces embedded (
 fragments, so the mesh conforms to them). Both meshes are scored by
 ``quality.quality_report`` against the same size field.
 
-Run: python -m benchmarks.bench_end_to_end [--sizes 1e4 1e5 1e6] [--repeats 3] [--no-write]
-Writes the "End to end against Gmsh" section of benchmarks/RESULTS.md.
+Run: python -m benchmarks.bench_end_to_end [--sizes 1e4 1e5 1e6] [--repeats 3] [--no-write] [--section TITLE]
+Writes the "End to end against Gmsh" section of benchmarks/RESULTS.md; issue 18's scale run,
+``--sizes 1e7 --section "End to end at 1e7"`` (about an hour on 2 cores), its own section.
 """
 
 from __future__ import annotations
@@ -170,6 +171,11 @@ def gmsh_available() -> str | None:
         return None
 
 
+TITLE = "End to end against Gmsh"
+#: issue 18's scale run, kept beside the 1e4-1e6 table: ``--sizes 1e7 --section "End to end at 1e7"``
+SCALE_TITLE = "End to end at 1e7"
+
+
 # from this size on each tool runs once (the issue's rule: a median of three below it)
 ONCE_FROM = 1e6
 
@@ -286,6 +292,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3, help=f"runs per tool and size below {ONCE_FROM:.0e} (median wall)")
     ap.add_argument("--worker", nargs=2, metavar=("TOOL", "SCALEREF"))
     ap.add_argument("--cache", help="worker: JAX's persistent compilation cache in this folder (ours only)")
+    ap.add_argument("--section", default=TITLE,
+                    help=f"the RESULTS.md section to write (default {TITLE!r}; the 1e7 run writes {SCALE_TITLE!r})")
     args = ap.parse_args(argv)
     if args.worker:
         tool, s = args.worker[0], float(args.worker[1])
@@ -294,7 +302,7 @@ def main(argv=None):
     body, _ = run(args.sizes, args.repeats)
     print(body)
     if not args.no_write:
-        write_section("End to end against Gmsh", body)
+        write_section(args.section, body)
 
 
 if __name__ == "__main__":
