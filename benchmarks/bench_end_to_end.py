@@ -206,7 +206,9 @@ def _warm_run(scaleref: float, n: int) -> dict:
         return _median_run("meshopt", scaleref, n, cache)
 
 
-def run(sizes, repeats: int = 3) -> tuple[str, list[dict]]:
+def run(sizes, repeats: int = 3, section: str = TITLE) -> tuple[str, list[dict]]:
+    """Both tools at each size; the markdown body of ``section`` (named in its command line
+    where it is not the default, so that the line rewrites the same section) and the records."""
     repeats = max(1, int(repeats))
     version = gmsh_available()
     rows = [
@@ -255,7 +257,8 @@ def run(sizes, repeats: int = 3) -> tuple[str, list[dict]]:
         if version else "Gmsh is not installed (`pip install gmsh`), so its rows are missing."
     )
     body = (
-        f"`python -m benchmarks.bench_end_to_end --sizes {' '.join(f'{s:.0e}' for s in sizes)} --repeats {repeats}`; "
+        f"`python -m benchmarks.bench_end_to_end --sizes {' '.join(f'{s:.0e}' for s in sizes)} --repeats {repeats}"
+        + (f' --section "{section}"' if section != TITLE else "") + "`; "
         f"{machine()}.\n\n"
         + (f"Wall times are the median of {repeats} runs per tool below {ONCE_FROM:.0e} triangles, one run from "
            "there on.\n\n" if repeats > 1 else "One run per tool and size.\n\n")
@@ -299,7 +302,7 @@ def main(argv=None):
         tool, s = args.worker[0], float(args.worker[1])
         print(json.dumps(worker_meshopt(s, args.cache) if tool == "meshopt" else worker_gmsh(s)))
         return
-    body, _ = run(args.sizes, args.repeats)
+    body, _ = run(args.sizes, args.repeats, args.section)
     print(body)
     if not args.no_write:
         write_section(args.section, body)
