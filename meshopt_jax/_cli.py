@@ -21,6 +21,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -159,10 +160,32 @@ class _Interrupted:
     another exception) and raise KeyboardInterrupt as Python's own handler does."""
 
     seen = False
+    active = False  # while main runs a command
 
     def __call__(self, signum, frame):
         _Interrupted.seen = True
         raise KeyboardInterrupt
+
+
+def _unraisable_hook(previous):
+    """``sys.unraisablehook`` while a command runs. A Ctrl-C that lands in a gc callback
+    (JAX's ``_xla_gc_callback``) is an exception Python prints with its traceback and
+    drops, and the run went on to its end (seen in CI). It is not printed; SIGINT is sent
+    again from a timer thread, because a signal sent from here is handled at once, inside
+    this hook, and dropped again; the handler then runs outside the callback."""
+
+    def hook(unraisable):
+        if _Interrupted.seen and issubclass(unraisable.exc_type, KeyboardInterrupt):
+            threading.Timer(0.01, _interrupt_again).start()
+            return
+        previous(unraisable)
+
+    return hook
+
+
+def _interrupt_again() -> None:
+    if _Interrupted.active:
+        os.kill(os.getpid(), signal.SIGINT)
 
 
 def _quiet_stdout() -> None:
@@ -191,6 +214,9 @@ def main(argv=None) -> int:
     """Run the command line; returns the exit status (see the module notes)."""
     _Interrupted.seen = False
     previous = signal.signal(signal.SIGINT, _Interrupted()) if _main_thread() else None
+    hook = sys.unraisablehook
+    if previous is not None:
+        sys.unraisablehook, _Interrupted.active = _unraisable_hook(hook), True
     try:
         return _run(argv)
     except BrokenPipeError:  # e.g. meshopt-jax quality ... | head
@@ -203,12 +229,11 @@ def main(argv=None) -> int:
         raise
     finally:
         if previous is not None:
+            _Interrupted.active, sys.unraisablehook = False, hook
             signal.signal(signal.SIGINT, previous)
 
 
 def _main_thread() -> bool:
-    import threading
-
     return threading.current_thread() is threading.main_thread()
 
 

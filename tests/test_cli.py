@@ -548,3 +548,42 @@ def test_across_and_curve_tolerance_flags_reach_the_options():
     assert (opts.curves.across, opts.curves.tolerance, opts.curves.follow) == (2.0, 0.05, "smooth")
     with pytest.raises(MeshoptError, match="^--across"):
         cli.options_from_args(cli.build_parser().parse_args(["run", "--across", "-1"]))
+
+
+def test_a_ctrl_c_dropped_in_a_gc_callback_stops_the_command_without_a_traceback(monkeypatch, capsys):
+    """Ctrl-C landing in a gc callback (JAX's ``_xla_gc_callback``; CI saw one) is printed
+    and dropped by Python, and the run went on to its end: the command now stops soon after,
+    exits 130 with its one line, and no traceback is printed."""
+    import gc
+    import signal
+    import time
+
+    from meshopt_jax import _cli
+
+    if not _cli._main_thread():
+        pytest.fail("the tests run in the main thread, where the command line installs its handler")
+    state = {}
+
+    def in_callback(phase, info):
+        if phase == "start" and "sent" not in state:
+            state["sent"] = True
+            signal.raise_signal(signal.SIGINT)  # handled at once, inside this callback
+
+    def command(args):
+        gc.callbacks.append(in_callback)
+        try:
+            gc.collect()
+        finally:
+            gc.callbacks.remove(in_callback)
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < 5.0:  # the rest of a run
+            pass
+        state["ran_on"] = True
+        return 0
+
+    monkeypatch.setitem(_cli._COMMANDS, "examples", command)
+    assert _cli.main(["examples"]) == 130
+    err = capsys.readouterr().err
+    assert state.get("sent") and not state.get("ran_on")
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    assert err.strip().splitlines()[-1] == "meshopt-jax: interrupted"
