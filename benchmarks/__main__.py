@@ -101,7 +101,7 @@ def main(argv=None) -> dict[str, str]:
         from benchmarks import bench_end_to_end
 
         body, _ = bench_end_to_end.run(e2e_sizes, repeats=1 if args.quick else 3)
-        return {"End to end against Gmsh": body}
+        return {bench_end_to_end.TITLE: body}
 
     def curves():
         from benchmarks import bench_curves
