@@ -13,6 +13,11 @@ the same. Inside the optimiser's compiled L-BFGS loop the gain is smaller (measu
 at 1e5, about a fifth of the step time at 1e6, on a noisy machine). Each chunk is a
 dynamic slice of the (m, 3) triangles and the data: reshaping the first c * chunk rows into
 (c, chunk, ...) instead copied them on every call (a quarter of the time at 1e6).
+
+The vertices travel as one complex array x + i z: a corner is one gather of a complex
+number instead of two of reals, and its gradient one complex scatter-add instead of two.
+f1 + f2's value and gradient at 1e6 triangles (Hilbert order): 51 -> 32 ms, back to back
+on the 2-core AMD EPYC (the same values; gradients within 1e-20 of the real pair's, 2e-5).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, Complex, Float, Int
 
 __all__ = ["triangle_sums", "CHUNK"]
 
@@ -36,9 +41,10 @@ CHUNK = 32768
 Terms = Callable[[tuple[Array, ...], Any, Any], Float[Array, " k"]]
 
 
-def _corners(x: Float[Array, " n"], z: Float[Array, " n"], tri: Int[Array, "b 3"]) -> tuple[Array, ...]:
-    i0, i1, i2 = tri[:, 0], tri[:, 1], tri[:, 2]
-    return x[i0], x[i1], x[i2], z[i0], z[i1], z[i2]
+def _corners(c: Complex[Array, " n"], tri: Int[Array, "b 3"]) -> tuple[Array, ...]:
+    """(x0, x1, x2, z0, z1, z2) of the triangles from the vertices ``c = x + i z``."""
+    a, b, d = c[tri[:, 0]], c[tri[:, 1]], c[tri[:, 2]]
+    return a.real, b.real, d.real, a.imag, b.imag, d.imag
 
 
 def _slice(tree, start, size: int):
@@ -46,12 +52,12 @@ def _slice(tree, start, size: int):
     return jax.tree.map(lambda a: jax.lax.dynamic_slice_in_dim(a, start, size, 0), tree)
 
 
-def _forward(terms: Terms, chunk: int, x, z, tri, data, params):
+def _forward(terms: Terms, chunk: int, xz, tri, data, params):
     m = tri.shape[0]
     c, r = divmod(m, chunk)
 
     def one(t, d):
-        return terms(_corners(x, z, t), d, params)
+        return terms(_corners(xz, t), d, params)
 
     parts = []
     if c:
@@ -64,39 +70,40 @@ def _forward(terms: Terms, chunk: int, x, z, tri, data, params):
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1, 7))
 def _sums(terms: Terms, chunk: int, x, z, tri, data, params, data_grad: bool):
-    return _forward(terms, chunk, x, z, tri, data, params)
+    return _forward(terms, chunk, jax.lax.complex(x, z), tri, data, params)
 
 
 def _sums_fwd(terms, chunk, x, z, tri, data, params, data_grad):
-    return _forward(terms, chunk, x, z, tri, data, params), (x, z, tri, data, params)
+    xz = jax.lax.complex(x, z)
+    return _forward(terms, chunk, xz, tri, data, params), (xz, tri, data, params)
 
 
 def _sums_bwd(terms, chunk, data_grad, res, ct):
-    x, z, tri, data, params = res
+    xz, tri, data, params = res
     m = tri.shape[0]
     c, r = divmod(m, chunk)
 
     def one(carry, start, size):
-        gx, gz, gdata = carry
+        g_xz, gdata = carry
         t, d = _slice((tri, data), start, size)
-        _, vjp = jax.vjp(lambda cs, d: terms(cs, d, params), _corners(x, z, t), d)
+        _, vjp = jax.vjp(lambda cs, d: terms(cs, d, params), _corners(xz, t), d)
         g, gd = vjp(ct)
-        gx = gx.at[t[:, 0]].add(g[0]).at[t[:, 1]].add(g[1]).at[t[:, 2]].add(g[2])
-        gz = gz.at[t[:, 0]].add(g[3]).at[t[:, 1]].add(g[4]).at[t[:, 2]].add(g[5])
+        for k in range(3):  # corner k's (d/dx, d/dz) as one complex number
+            g_xz = g_xz.at[t[:, k]].add(jax.lax.complex(g[k], g[k + 3]))
         if data_grad:
             gdata = jax.tree.map(lambda a, b: jax.lax.dynamic_update_slice_in_dim(a, b, start, 0), gdata, gd)
-        return gx, gz, gdata
+        return g_xz, gdata
 
     # the data's gradient buffer is carried only when it is filled
-    carry = (jnp.zeros_like(x), jnp.zeros_like(z), jax.tree.map(jnp.zeros_like, data) if data_grad else None)
+    carry = (jnp.zeros_like(xz), jax.tree.map(jnp.zeros_like, data) if data_grad else None)
     if c:
         carry = jax.lax.fori_loop(0, c, lambda i, cr: one(cr, i * chunk, chunk), carry)
     if r:
         carry = one(carry, c * chunk, r)
-    gx, gz, gdata = carry
+    g_xz, gdata = carry
     if not data_grad:
         gdata = jax.tree.map(jnp.zeros_like, data)
-    return gx, gz, None, gdata, jax.tree.map(jnp.zeros_like, params)
+    return g_xz.real, g_xz.imag, None, gdata, jax.tree.map(jnp.zeros_like, params)
 
 
 _sums.defvjp(_sums_fwd, _sums_bwd)
