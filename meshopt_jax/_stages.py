@@ -12,7 +12,7 @@ import dataclasses
 import numpy as np
 
 from . import _conform as conform, _fit as fit, _quality as quality, _regions as regions
-from . import _topology as topology
+from . import _sag as sag, _topology as topology
 from ._problem import Problem, at_key_points
 from ._mesh import Mesh, radius_ratios_host
 from ._records import SolveRecord
@@ -178,7 +178,8 @@ def polish(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
     must only stay valid); f3 measures the chord areas between each curve and its chain.
     After the first solve the flips may trade shape for valence (``polish_trade``), after
     later ones they only raise q; a round that ends at a higher energy than the round
-    before is undone: the state before it is kept.
+    before is undone: the state before it is kept. Last, where a chain edge misses its
+    curve by more than the tolerance, its ends slide along the curve (`_fit_sags`).
     """
     opt = problem.options
     if not (problem.curves and opt.polish.snap):
@@ -208,7 +209,24 @@ def polish(problem: Problem, state: MeshState) -> tuple[MeshState, Records]:
             state, moves = topology.remove_defects(problem, state, trade)
         if state.flips == before and not moves:
             break
-    return state, records
+    state, extra = _fit_sags(problem, state, len(records), w3p)
+    return state, records + extra
+
+
+def _fit_sags(problem: Problem, state: MeshState, k: int, w3p) -> tuple[MeshState, Records]:
+    """Where a chain edge still misses its curve by more than ``CurveOptions.tolerance``
+    scl, its ends slid along the curve to where it misses least (`_sag`), held there (as
+    key points), and one more snapped solve for the rest; nothing where none does."""
+    if w3p is None or not state.chains:
+        return state, []
+    inside = state.inside if state.inside is not None else regions.inside_domain(state.mesh, problem.domain)
+    points, moved = sag.slide_to_fit(state.points, state.triangles, state.chains, problem.curves,
+                                     problem.velocity_size, state.sliding, inside, problem.options.curves.tolerance)
+    if not moved.any():
+        return state, []
+    state = state.replace(points=points, at_key=state.at_key | moved, fixed=state.fixed | moved)
+    state, record, _ = _polish_solve(problem, state, k, w3p)
+    return state, [record]
 
 
 def _polish_solve(problem: Problem, state: MeshState, k: int, w3p):
