@@ -19,7 +19,8 @@ import pytest
 import meshopt_jax as mj
 from meshopt_jax._relax import relax, relax_topology
 
-pytestmark = pytest.mark.slow
+# one worker builds the module's case once (the slow suite runs with --dist loadgroup)
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group('relax')]
 
 FACTOR = 3.0  # times model2's scaleref: a coarse mesh, so that each test runs in seconds
 
