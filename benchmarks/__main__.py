@@ -67,7 +67,7 @@ def main(argv=None) -> dict[str, str]:
     def initial():
         from benchmarks import bench_initial
 
-        cold, warm = bench_initial.cold_compile(), bench_initial.warm_up()
+        cold, warm = bench_initial.cold_compile(), bench_initial.warm_up(large=max(sizes) >= 1e5)
         return {bench_initial.TITLE: bench_initial.table(bench_initial.run(sizes), warm, cold)}
 
     def crossings():

@@ -80,12 +80,19 @@ def cold_compile() -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def warm_up() -> float:
+def warm_up(large: bool = False) -> float:
     """Seconds to load (or, the first time after an install, compile) the compiled DistMesh
-    steps (`_bar_steps`, Numba's on-disk cache), on a small mesh, so the timings leave it out."""
+    steps (`_bar_steps`, Numba's on-disk cache), on a small mesh, so the timings leave it out;
+    ``large``: also the compiled insertion and flip repair that meshes from
+    `_initial.INSERT_MIN_POINTS` points on use (a fresh copy's 1e5 row paid 6.6 s for them)."""
+    from meshopt_jax._initial import INSERT_MIN_POINTS, _fresh_delaunay
+
     t0 = time.perf_counter()
     ex = examples.load("model1")
     initial_mesh(ex.model, ex.curves, scaleref=ex.scaleref, options=InitialMeshOptions(on_curves=False))
+    if large:
+        p = np.random.default_rng(0).random((INSERT_MIN_POINTS, 2))
+        _fresh_delaunay(np.vstack([p, [[0, 0], [1, 0], [1, 1], [0, 1]]]), (0.0, 1.0, 0.0, 1.0))
     return time.perf_counter() - t0
 
 
@@ -156,7 +163,7 @@ def main():
     args = ap.parse_args()
     cold = cold_compile()
     print(f"compiled loops on an empty cache: {cold:.2f} s", flush=True)
-    warm = warm_up()
+    warm = warm_up(large=max(args.targets) >= 1e5)
     print(f"compiled DistMesh steps loaded in {warm:.2f} s", flush=True)
     rows = run(args.targets)
     if not args.no_write:

@@ -31,7 +31,7 @@ __all__ = ["neighbours", "all_proper", "lawson_flips", "mesh_edges", "insert_del
 _CAVITY = 4096
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def neighbours(tri, n):  # pragma: no cover - compiled
     """``nbr (m, 3)``: the triangle across each edge of ``tri (m, 3)`` (vertices < n), -1 on the hull."""
     m = len(tri)
@@ -49,14 +49,16 @@ def neighbours(tri, n):  # pragma: no cover - compiled
             around[fill[v]] = t
             fill[v] += 1
     nbr = np.full((m, 3), -1, np.int64)
-    for t in range(m):
+    for t in numba.prange(m):
         for k in range(3):
             a, b = tri[t, k], tri[t, (k + 1) % 3]
             for s in range(start[b], start[b + 1]):  # a triangle at b with the edge b -> a
                 u = around[s]
-                for j in range(3):
-                    if u != t and tri[u, j] == b and tri[u, (j + 1) % 3] == a:
-                        nbr[t, k] = u
+                if u == t:
+                    continue
+                j = 0 if tri[u, 0] == b else (1 if tri[u, 1] == b else 2)
+                if tri[u, (j + 1) % 3] == a:
+                    nbr[t, k] = u
     return nbr
 
 

@@ -150,9 +150,9 @@ def slide_to_fit(
     least, if that is lower than now and the triangles round it allow it (the module's
     docstring). Up to ``sweeps`` passes. Returns the new points and the vertices moved.
     """
-    points = np.array(points, float)
+    points0, points = points, np.array(points, float)
     moved = np.zeros(len(points), bool)
-    fan = _Fan(points, np.asarray(triangles, np.int64), np.asarray(inside, bool), size)
+    fan = None  # built at the first edge over the tolerance: most meshes have none
     for k, curve in enumerate(curves):
         chain = np.asarray(chains.get(curve.label(k), ()), np.int64)
         if len(chain) < 3:
@@ -167,6 +167,8 @@ def slide_to_fit(
             for e in np.argsort(-sag):
                 if sag[e] <= tolerance:
                     break
+                if fan is None:  # the floors are the mesh's before any move
+                    fan = _Fan(np.asarray(points0, float), np.asarray(triangles, np.int64), np.asarray(inside, bool), size)
                 for i in (e, e + 1):
                     i = 0 if closed and i == n_e else i
                     v = chain[i]
