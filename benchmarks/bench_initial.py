@@ -83,16 +83,14 @@ def cold_compile() -> float:
 def warm_up(large: bool = False) -> float:
     """Seconds to load (or, the first time after an install, compile) the compiled DistMesh
     steps (`_bar_steps`, Numba's on-disk cache), on a small mesh, so the timings leave it out;
-    ``large``: also the compiled insertion and flip repair that meshes from
-    `_initial.INSERT_MIN_POINTS` points on use (a fresh copy's 1e5 row paid 6.6 s for them)."""
-    from meshopt_jax._initial import INSERT_MIN_POINTS, _fresh_delaunay
-
+    ``large``: also a mesh of 1e5 triangles, for the compiled insertion and flip repairs
+    that meshes from `_initial.INSERT_MIN_POINTS` points on use (a fresh copy's 1e5 row
+    paid 6.6 s for them: 8.1 s instead of 1.45; compiling only the first insertion left 2.3 s)."""
     t0 = time.perf_counter()
     ex = examples.load("model1")
     initial_mesh(ex.model, ex.curves, scaleref=ex.scaleref, options=InitialMeshOptions(on_curves=False))
     if large:
-        p = np.random.default_rng(0).random((INSERT_MIN_POINTS, 2))
-        _fresh_delaunay(np.vstack([p, [[0, 0], [1, 0], [1, 1], [0, 1]]]), (0.0, 1.0, 0.0, 1.0))
+        initial_mesh(ex.model, ex.curves, scaleref=scaleref_for(ex, 1e5), options=InitialMeshOptions(on_curves=False))
     return time.perf_counter() - t0
 
 
@@ -130,8 +128,9 @@ def table(rows, warm: float, cold: float) -> str:
         "Built-in model 1, scaleref set for each target, default padding (2 max scl); wall time of "
         "`initial_mesh` end to end (host code: size field, count check, points, DistMesh steps, Delaunay, "
         "Mesh validation, Hilbert reordering); the DistMesh steps are Numba-compiled (`_bar_steps`), loaded "
-        f"from Numba's cache or compiled once per install by a small warm-up mesh first ({warm:.1f} s in this "
-        "run, the first mesh's size field and Numba's threads included), then timed. The first run after an "
+        f"from Numba's cache or compiled once per install by warm-up meshes first (a small one, and one of 1e5 "
+        f"triangles for the insertion and flip repairs used from 50,000 points on: {warm:.1f} s in this "
+        "run, the size fields and Numba's threads included), then timed. The first run after an "
         f"install compiles them: the main job's initial mesh (model2) took {cold:.1f} s in a fresh process on an "
         "empty Numba cache (`cold_compile`), the mesh itself included; q = 2 di/do; di/scl "
         "with scl at the centroid; f1 = sqrt(mean (di/scl - 1)^2); CPU: the process's CPU time, all "
