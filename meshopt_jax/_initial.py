@@ -20,7 +20,8 @@ triangle turned over), Qhull only where the insertion fails its check; the crowd
 vertices are cut out of the last (`_delaunay`: the same triangles as Qhull's). The steps
 themselves are compiled loops (`_bar_steps`), and the size field is sampled by a compiled
 copy of its bilinear interpolation. `benchmarks/bench_initial.py` on model1 (the 2-core
-AMD EPYC, the same day): 1e6 triangles in 8.8-9.1 s (NumPy steps, Qhull and NumPy flip
+AMD EPYC, the same day): 1e6 triangles in 8.8-9.1 s (on 2026-12-25, a noisier day on that
+machine: 8.0-14.1 s over eight runs, median 12.1 s, the table 10.9 s; NumPy steps, Qhull and NumPy flip
 repairs: 50.6 s), 1e5 in 0.86-0.95 s (5.0 s); q min at 1e6 0.652 (0.696: float64 bars, not
 float32, end elsewhere), the other quality columns the same. What is left at
 1e6 (cProfile, 12.4 s under it): the 260 steps 4.8 s (the force pass 3.3 s, the bar-length
