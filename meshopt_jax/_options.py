@@ -357,10 +357,10 @@ class CurveOptions:
             elsewhere), so every end closer than about 0.45 scl must be joined; a fault tip
             meant to end inside the domain is usually farther than half an element.
         tolerance: the mesh edges must follow every curve within this fraction of scl
-            (``quality_report``'s curve distance); the status names the curves farther
-            off ("curves off: ..."), never "ok"; the polish slides chain vertices along a curve an edge misses by more (`_sag`),
-            and with ``follow="refine"`` a mesh still off is remade on a size lowered where it
-            was (`_pipeline._refit`). 0.1: issue 20's bound (0.05 costs faulted 24 % of its dt).
+            (``quality_report``'s curve distance); the status names the curves farther off
+            ("curves off: ..."), never "ok". The polish slides chain vertices along a curve an
+            edge misses by more (`_sag`); with ``follow="refine"`` a mesh still off is remade on
+            a size lowered where it was (`_pipeline._refit`). 0.1: issue 20's bound (0.05 costs faulted 24 % of its dt).
         follow: "refine": the size field is lowered where a curve bends or turns within an
             element, until edges between its key points can follow it within
             ``tolerance`` (``_features``; the smallest di/scl pays, never below

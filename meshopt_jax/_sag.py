@@ -48,7 +48,8 @@ def _piece_sag(loop: Float[np.ndarray, "l 2"], arc: Float[np.ndarray, " l"], scl
     if s1 >= s0:
         k = np.arange(np.searchsorted(arc, s0, "right"), np.searchsorted(arc, s1, "left"))
     elif closed:  # the piece runs through the curve's start (loop[-1] is loop[0])
-        k = np.r_[np.arange(np.searchsorted(arc, s0, "right"), len(arc) - 1), np.arange(0, np.searchsorted(arc, s1, "left"))]
+        k = np.r_[np.arange(np.searchsorted(arc, s0, "right"), len(arc) - 1),
+                  np.arange(0, np.searchsorted(arc, s1, "left"))]
     else:
         return _piece_sag(loop, arc, scl, b, a, s1, s0, closed)
     if len(k) == 0:
@@ -107,7 +108,7 @@ class _Fan:
     """The triangles round each vertex and the floors a move must keep them above."""
 
     def __init__(self, points, triangles, inside, size):
-        self.tri, self.inside, self.size = triangles, inside, size
+        self.tri, self.size = triangles, size
         self.start, self.ids = vertex_triangles(triangles, len(points))
         q = radius_ratios_host(points, triangles)
         di = _di_over_scl(points, triangles, size)
@@ -168,7 +169,8 @@ def slide_to_fit(
                 if sag[e] <= tolerance:
                     break
                 if fan is None:  # the floors are the mesh's before any move
-                    fan = _Fan(np.asarray(points0, float), np.asarray(triangles, np.int64), np.asarray(inside, bool), size)
+                    fan = _Fan(np.asarray(points0, float), np.asarray(triangles, np.int64),
+                               np.asarray(inside, bool), size)
                 for i in (e, e + 1):
                     i = 0 if closed and i == n_e else i
                     v = chain[i]

@@ -20,7 +20,7 @@ import meshopt_jax as mj
 from meshopt_jax._relax import relax, relax_topology
 
 # one worker builds the module's case once (the slow suite runs with --dist loadgroup)
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group('relax')]
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("relax")]
 
 FACTOR = 3.0  # times model2's scaleref: a coarse mesh, so that each test runs in seconds
 
