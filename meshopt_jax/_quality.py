@@ -78,7 +78,7 @@ def triangle_quality(mesh: Mesh) -> dict[str, np.ndarray]:
 # ----------------------------------------------------------------------------- curve fit
 
 
-def _segment_distance(p, a, b):
+def segment_distance(p, a, b):
     """Distance from points p (..., 2) to segments a-b (..., 2), broadcast. NumPy."""
     ab = b - a
     t = np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300)
@@ -137,7 +137,7 @@ def _nearest_in(tree_of, points, k: int = 16):
         k = min(k, len(edges))
         mid_dist, cand = tree.query(pts[todo], k=k)
         mid_dist, cand = mid_dist.reshape(len(todo), k), cand.reshape(len(todo), k)
-        dist = _segment_distance(pts[todo, None, :], a[cand], b[cand])
+        dist = segment_distance(pts[todo, None, :], a[cand], b[cand])
         j = np.argmin(dist, axis=1)
         rows = np.arange(len(todo))
         best[todo], which[todo] = dist[rows, j], cand[rows, j]
@@ -172,7 +172,7 @@ def _edge_distance(
     dist = np.empty(len(pts))
     v = mesh.triangles[t[on]]  # (k_on, 3)
     p, q = mesh.points, pts[on]
-    dist[on] = np.min([_segment_distance(q, p[v[:, k]], p[v[:, (k + 1) % 3]]) for k in range(3)], axis=0)
+    dist[on] = np.min([segment_distance(q, p[v[:, k]], p[v[:, (k + 1) % 3]]) for k in range(3)], axis=0)
     if not on.all():
         # a point off the mesh is nearest to a boundary edge (every other edge lies in
         # the mesh, beyond the boundary from it): the tree and its queries 3.8 -> 0.15 s for

@@ -31,7 +31,7 @@ from jaxtyping import Bool, Float, Int
 
 from ._curves import Curve
 from ._mesh import radius_ratios_host, signed_areas_host, vertex_triangles
-from ._quality import _segment_distance
+from ._quality import segment_distance
 from ._sizing import SizeField
 
 __all__ = ["chain_sags", "slide_to_fit"]
@@ -55,7 +55,7 @@ def _piece_sag(loop: Float[np.ndarray, "l 2"], arc: Float[np.ndarray, " l"], scl
         return _piece_sag(loop, arc, scl, b, a, s1, s0, closed)
     if len(k) == 0:
         return 0.0
-    return float(np.max(_segment_distance(loop[k], a, b) / scl[k]))
+    return float(np.max(segment_distance(loop[k], a, b) / scl[k]))
 
 
 def _curve_frame(curve: Curve, size: SizeField):
@@ -86,7 +86,7 @@ def _edge_sags(frame, points, chain, s, closed: bool) -> np.ndarray:
     if n.sum():
         e = np.repeat(fwd, n)  # (t,) the edge of each piece point
         k = np.repeat(lo - np.r_[0, np.cumsum(n)[:-1]], n) + np.arange(n.sum())  # (t,) its index on the curve
-        np.maximum.at(out, e, _segment_distance(loop[k], a[e], b[e]) / scl[k])
+        np.maximum.at(out, e, segment_distance(loop[k], a[e], b[e]) / scl[k])
     for i in np.flatnonzero(s1 < s0):
         out[i] = _piece_sag(loop, arc, scl, a[i], b[i], s0[i], s1[i], closed)
     return out
